@@ -1,0 +1,13 @@
+//! The onboard patrol agent: everything a robot runs.
+//!
+//! - [`map`]: the patrol graph, its file format and shortest paths;
+//! - [`tour`]: the shortest closed walk through every node (for `cyclic`);
+//! - [`belief`]: what one agent believes about node idleness;
+//! - [`strategy`]: the decision rules, one trait for all.
+
+pub mod belief;
+pub mod map;
+pub mod strategy;
+pub mod tour;
+
+pub use proto::{AgentId, NodeId};
