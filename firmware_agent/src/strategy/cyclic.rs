@@ -1,0 +1,56 @@
+//! Cyclic: every robot follows the same shortest closed walk through all
+//! nodes ([`Tour`]), in the same direction. A CGG-like substitute for
+//! patrolling_sim's heuristic `Cyclic_Agent`, which depends on glibc `rand()`
+//! (see `patrolling_sim.md` §4.5). With robots spread evenly along the walk
+//! this is the optimal strategy for worst idleness (Chevaleyre 2004).
+
+use std::sync::Arc;
+
+use proto::NodeId;
+
+use super::{Context, Strategy};
+use crate::tour::Tour;
+
+pub struct Cyclic {
+    tour: Arc<Tour>,
+    /// Index in the walk of the node the robot is at (after a decision).
+    at: Option<usize>,
+}
+
+impl Cyclic {
+    pub fn new(tour: Arc<Tour>) -> Cyclic {
+        Cyclic { tour, at: None }
+    }
+
+    /// Where in the walk the robot is, given where it is and where it came
+    /// from: the expected next position if it followed the walk, else the
+    /// first place the walk goes `previous → node`, else the first `node`.
+    fn locate(&self, node: NodeId, previous: Option<NodeId>) -> Option<usize> {
+        let w = self.tour.walk();
+        let len = w.len();
+        if let Some(i) = self.at {
+            let next = (i + 1) % len;
+            if w[next] == node {
+                return Some(next);
+            }
+        }
+        let after = |i: usize| previous.is_some_and(|p| w[(i + len - 1) % len] == p);
+        (0..len)
+            .find(|&i| w[i] == node && after(i))
+            .or_else(|| w.iter().position(|&u| u == node))
+    }
+}
+
+impl Strategy for Cyclic {
+    fn name(&self) -> &'static str {
+        "cyclic"
+    }
+
+    fn decide(&mut self, ctx: &Context) -> NodeId {
+        self.at = self.locate(ctx.node, ctx.previous);
+        match self.at {
+            Some(i) => self.tour.walk()[(i + 1) % self.tour.walk().len()],
+            None => ctx.node,
+        }
+    }
+}
