@@ -115,7 +115,9 @@ impl Tour {
 }
 
 fn cycle_length(order: &[usize], d: &impl Fn(usize, usize) -> f64) -> f64 {
-    (0..order.len()).map(|i| d(order[i], order[(i + 1) % order.len()])).sum()
+    (0..order.len())
+        .map(|i| d(order[i], order[(i + 1) % order.len()]))
+        .sum()
 }
 
 /// 2-opt and Or-opt until neither improves.
@@ -199,7 +201,11 @@ mod tests {
         for (name, optimum) in [("cumberland", 373.3), ("grid", 148.2)] {
             let m = shipped(name).unwrap();
             let t = Tour::solve(&m, DEFAULT_RESTARTS, FLEET_TOUR_SEED);
-            assert!((t.length_m() - optimum).abs() < 0.1, "{name}: {}", t.length_m());
+            assert!(
+                (t.length_m() - optimum).abs() < 0.1,
+                "{name}: {}",
+                t.length_m()
+            );
         }
     }
 
@@ -217,7 +223,10 @@ mod tests {
             }
             assert!(seen.iter().all(|&s| s), "{name}");
             // A depth-first walk of a spanning tree (twice its edges) is never beaten by less.
-            assert!(t.length_m() <= 2.0 * m.total_edge_length() as f64 + 1e-3, "{name}");
+            assert!(
+                t.length_m() <= 2.0 * m.total_edge_length() as f64 + 1e-3,
+                "{name}"
+            );
             let along: f64 = (0..w.len())
                 .map(|i| m.edge_length(w[i], w[(i + 1) % w.len()]).unwrap() as f64)
                 .sum();

@@ -1,1 +1,11 @@
+//! The simulated patrol world and the tools around it.
+//!
+//! - [`world`]: the exact event-driven ground truth;
+//! - [`faults`]: message loss and attrition models;
+//! - [`metrics`]: idleness metrics (both flavours) and time series;
+//! - [`scenario`]: a run's parameters, robot placement, and running it.
 
+pub mod faults;
+pub mod metrics;
+pub mod scenario;
+pub mod world;

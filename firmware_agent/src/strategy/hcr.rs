@@ -35,8 +35,16 @@ impl Strategy for HeuristicConscientiousReactive {
             .map(|&u| ctx.belief.idleness(u, ctx.now))
             .fold(0.0, f64::max);
         let scores = neighbours.iter().zip(lengths).map(|(&u, &c)| {
-            let dist = if c_max > 0.0 { (c_max - c as f64) / c_max } else { 0.0 };
-            let idle = if i_max > 0.0 { ctx.belief.idleness(u, ctx.now) / i_max } else { 0.0 };
+            let dist = if c_max > 0.0 {
+                (c_max - c as f64) / c_max
+            } else {
+                0.0
+            };
+            let idle = if i_max > 0.0 {
+                ctx.belief.idleness(u, ctx.now) / i_max
+            } else {
+                0.0
+            };
             (u, dist + idle)
         });
         argmax_random_tie(&mut self.rng, scores).unwrap_or(ctx.node)

@@ -80,8 +80,16 @@ impl HeuristicPathfinderCognitive {
                 continue;
             }
             for (&v, &c) in map.neighbours(u).iter().zip(map.neighbour_lengths(u)) {
-                let idle = if i_max > 0.0 { (i_max - ctx.belief.idleness(v, ctx.now)) / i_max } else { 0.0 };
-                let len = if spread > 0.0 { (c as f64 - self.c_min) / spread } else { 0.0 };
+                let idle = if i_max > 0.0 {
+                    (i_max - ctx.belief.idleness(v, ctx.now)) / i_max
+                } else {
+                    0.0
+                };
+                let len = if spread > 0.0 {
+                    (c as f64 - self.c_min) / spread
+                } else {
+                    0.0
+                };
                 let nd = d + idle.max(0.0) + len;
                 if nd < self.dist[v as usize] {
                     self.dist[v as usize] = nd;
@@ -115,11 +123,23 @@ impl Strategy for HeuristicPathfinderCognitive {
         }
         let n = ctx.map.node_count() as NodeId;
         let v = ctx.node;
-        let d_max = (0..n).map(|u| ctx.map.distance(v, u) as f64).fold(0.0, f64::max);
-        let i_max = (0..n).map(|u| ctx.belief.idleness(u, ctx.now)).fold(0.0, f64::max);
+        let d_max = (0..n)
+            .map(|u| ctx.map.distance(v, u) as f64)
+            .fold(0.0, f64::max);
+        let i_max = (0..n)
+            .map(|u| ctx.belief.idleness(u, ctx.now))
+            .fold(0.0, f64::max);
         let scores = (0..n).filter(|&u| u != v).map(|u| {
-            let dist = if d_max > 0.0 { (d_max - ctx.map.distance(v, u) as f64) / d_max } else { 0.0 };
-            let idle = if i_max > 0.0 { ctx.belief.idleness(u, ctx.now) / i_max } else { 0.0 };
+            let dist = if d_max > 0.0 {
+                (d_max - ctx.map.distance(v, u) as f64) / d_max
+            } else {
+                0.0
+            };
+            let idle = if i_max > 0.0 {
+                ctx.belief.idleness(u, ctx.now) / i_max
+            } else {
+                0.0
+            };
             (u, dist + idle)
         });
         let Some(goal) = argmax_random_tie(&mut self.rng, scores) else {

@@ -143,7 +143,11 @@ pub struct FleetPlan {
 impl FleetPlan {
     pub fn new(map: &Map) -> FleetPlan {
         FleetPlan {
-            tour: Arc::new(Tour::solve(map, crate::tour::DEFAULT_RESTARTS, crate::tour::FLEET_TOUR_SEED)),
+            tour: Arc::new(Tour::solve(
+                map,
+                crate::tour::DEFAULT_RESTARTS,
+                crate::tour::FLEET_TOUR_SEED,
+            )),
         }
     }
 }
@@ -192,7 +196,13 @@ pub(crate) mod test_util {
     use super::*;
 
     /// Runs one decision of `s` at `node` with a given belief.
-    pub fn decide_at(s: &mut dyn Strategy, map: &Map, belief: &Belief, node: NodeId, now: f64) -> NodeId {
+    pub fn decide_at(
+        s: &mut dyn Strategy,
+        map: &Map,
+        belief: &Belief,
+        node: NodeId,
+        now: f64,
+    ) -> NodeId {
         s.decide(&Context {
             map,
             now,

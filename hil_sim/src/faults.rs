@@ -1,0 +1,165 @@
+//! Fault models: message loss (Bernoulli, and Gilbert–Elliott bursts) and
+//! attrition schedules.
+//!
+//! Loss is drawn independently per sender–receiver pair, as in the MAGEC
+//! reference's `bernoulli` model; the burst model keeps a good/bad state per
+//! ordered pair, so one robot's radio shadow does not silence the others.
+
+use rand::Rng;
+use rand_chacha::ChaCha8Rng;
+
+/// How messages between two robots get lost.
+#[derive(Clone, Debug, PartialEq)]
+pub enum LossModel {
+    /// Each message arrives with probability `delivery`, independently.
+    Bernoulli { delivery: f64 },
+    /// Two-state Markov chain per link, stepped once per message: in the good
+    /// state messages arrive with `delivery_good`, in the bad one with
+    /// `delivery_bad`.
+    GilbertElliott {
+        p_good_to_bad: f64,
+        p_bad_to_good: f64,
+        delivery_good: f64,
+        delivery_bad: f64,
+    },
+}
+
+impl LossModel {
+    /// A burst model with long-run delivery fraction `delivery` whose loss
+    /// bursts last `mean_burst` messages on average (good state always
+    /// delivers, bad state never). A burst shorter than the fraction allows
+    /// (`(1 − delivery)/delivery` messages) is lengthened to that minimum.
+    pub fn bursty(delivery: f64, mean_burst: f64) -> LossModel {
+        let delivery = delivery.clamp(0.0, 1.0);
+        if delivery <= 0.0 || delivery >= 1.0 {
+            return LossModel::Bernoulli { delivery };
+        }
+        let burst = mean_burst.max((1.0 - delivery) / delivery).max(1.0);
+        let p_bad_to_good = 1.0 / burst;
+        LossModel::GilbertElliott {
+            p_good_to_bad: p_bad_to_good * (1.0 - delivery) / delivery,
+            p_bad_to_good,
+            delivery_good: 1.0,
+            delivery_bad: 0.0,
+        }
+    }
+
+    /// Long-run fraction of messages delivered.
+    pub fn mean_delivery(&self) -> f64 {
+        match *self {
+            LossModel::Bernoulli { delivery } => delivery,
+            LossModel::GilbertElliott {
+                p_good_to_bad,
+                p_bad_to_good,
+                delivery_good,
+                delivery_bad,
+            } => {
+                let total = p_good_to_bad + p_bad_to_good;
+                let good = if total > 0.0 {
+                    p_bad_to_good / total
+                } else {
+                    1.0
+                };
+                good * delivery_good + (1.0 - good) * delivery_bad
+            }
+        }
+    }
+}
+
+/// The radio links between every ordered pair of `n` robots.
+#[derive(Clone, Debug)]
+pub struct Links {
+    model: LossModel,
+    n: usize,
+    /// Gilbert–Elliott state per ordered pair: `true` = bad.
+    bad: Vec<bool>,
+}
+
+impl Links {
+    pub fn new(model: LossModel, n: usize) -> Links {
+        Links {
+            model,
+            n,
+            bad: vec![false; n * n],
+        }
+    }
+
+    /// Whether one message from `from` reaches `to`.
+    pub fn delivers(&mut self, from: usize, to: usize, rng: &mut ChaCha8Rng) -> bool {
+        match self.model {
+            LossModel::Bernoulli { delivery } => rng.random::<f64>() < delivery,
+            LossModel::GilbertElliott {
+                p_good_to_bad,
+                p_bad_to_good,
+                delivery_good,
+                delivery_bad,
+            } => {
+                let state = &mut self.bad[from * self.n + to];
+                let flip = if *state { p_bad_to_good } else { p_good_to_bad };
+                if rng.random::<f64>() < flip {
+                    *state = !*state;
+                }
+                let p = if *state { delivery_bad } else { delivery_good };
+                rng.random::<f64>() < p
+            }
+        }
+    }
+}
+
+/// Which robot an attrition event removes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Victim {
+    /// The lowest-id robot still alive, as the reference's monitor does.
+    #[default]
+    LowestId,
+    /// A uniformly random live robot (seeded).
+    Random,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    fn run(model: LossModel, count: usize) -> (f64, f64) {
+        let mut links = Links::new(model, 2);
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let outcomes: Vec<bool> = (0..count).map(|_| links.delivers(0, 1, &mut rng)).collect();
+        let delivered = outcomes.iter().filter(|&&d| d).count() as f64 / count as f64;
+        // Mean length of runs of consecutive losses.
+        let mut bursts = 0;
+        let mut lost = 0;
+        for (i, &d) in outcomes.iter().enumerate() {
+            if !d {
+                lost += 1;
+                if i == 0 || outcomes[i - 1] {
+                    bursts += 1;
+                }
+            }
+        }
+        (delivered, lost as f64 / bursts.max(1) as f64)
+    }
+
+    #[test]
+    fn bernoulli_delivers_the_asked_fraction_without_bursts() {
+        let (d, burst) = run(LossModel::Bernoulli { delivery: 0.3 }, 100_000);
+        assert!((d - 0.3).abs() < 0.01, "{d}");
+        // Geometric run lengths: mean 1/(1 − 0.7)… of losses = 1/0.3.
+        assert!((burst - 1.0 / 0.3).abs() < 0.1, "{burst}");
+    }
+
+    #[test]
+    fn gilbert_elliott_keeps_the_fraction_and_makes_bursts() {
+        let model = LossModel::bursty(0.5, 20.0);
+        assert!((model.mean_delivery() - 0.5).abs() < 1e-12);
+        let (d, burst) = run(model, 200_000);
+        assert!((d - 0.5).abs() < 0.02, "{d}");
+        assert!((burst - 20.0).abs() < 2.0, "{burst}");
+    }
+
+    #[test]
+    fn extremes_are_exact() {
+        assert_eq!(run(LossModel::Bernoulli { delivery: 0.0 }, 1000).0, 0.0);
+        assert_eq!(run(LossModel::bursty(1.0, 5.0), 1000).0, 1.0);
+    }
+}

@@ -1,0 +1,256 @@
+//! A patrol scenario: which map, how many robots, which strategy, which
+//! faults; and running it in the event-driven world.
+
+use std::time::Instant;
+
+use firmware_agent::map::{self, LoadError, Map};
+use firmware_agent::strategy::{self, FleetPlan, StrategyKind};
+use proto::NodeId;
+use rand::SeedableRng;
+use rand::seq::index::sample;
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+
+use crate::faults::{LossModel, Victim};
+use crate::metrics::Sample;
+use crate::world::{Start, World, WorldConfig, WorldSummary, derive_seed};
+
+/// How robots are placed at t = 0.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum StartMode {
+    /// The reference's initial poses where the map has them (snapped to the
+    /// L1-nearest node), else seeded random distinct nodes.
+    Initial,
+    /// Seeded random distinct nodes.
+    Random,
+    /// Spread evenly (by distance) along the cyclic tour.
+    Tour,
+}
+
+/// Everything that defines one run. Defaults: the paper's headline scenario
+/// (`DESIGN.md`), with the best strategy available so far.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Scenario {
+    /// A shipped map's name or a path to a `.graph` file.
+    pub map: String,
+    pub agents: usize,
+    #[serde(serialize_with = "strategy_name")]
+    pub strategy: StrategyKind,
+    pub duration_s: f64,
+    pub speed_mps: f64,
+    pub speed_noise: f64,
+    /// Observation radius, metres (`f64::INFINITY` for unlimited).
+    #[serde(serialize_with = "finite_or_inf")]
+    pub obs_radius_m: f64,
+    /// Fraction of messages delivered.
+    pub comms: f64,
+    /// Mean loss-burst length in messages (Gilbert–Elliott); `None` for
+    /// independent (Bernoulli) loss.
+    pub burst: Option<f64>,
+    pub attrition_s: Vec<f64>,
+    pub seed: u64,
+    pub start: StartMode,
+}
+
+fn strategy_name<S: serde::Serializer>(k: &StrategyKind, s: S) -> Result<S::Ok, S::Error> {
+    s.serialize_str(k.name())
+}
+
+fn finite_or_inf<S: serde::Serializer>(v: &f64, s: S) -> Result<S::Ok, S::Error> {
+    if v.is_finite() {
+        s.serialize_f64(*v)
+    } else {
+        s.serialize_str("inf")
+    }
+}
+
+impl Default for Scenario {
+    fn default() -> Self {
+        Scenario {
+            map: "cumberland".into(),
+            agents: 6,
+            strategy: StrategyKind::Cyclic,
+            duration_s: 1800.0,
+            speed_mps: 0.52,
+            speed_noise: 0.0,
+            obs_radius_m: 40.0,
+            comms: 0.1,
+            burst: None,
+            attrition_s: vec![300.0, 1100.0],
+            seed: 0,
+            start: StartMode::Initial,
+        }
+    }
+}
+
+/// Why a scenario cannot run.
+#[derive(Debug, thiserror::Error)]
+pub enum ScenarioError {
+    #[error(transparent)]
+    Map(#[from] LoadError),
+    #[error("--agents must be at least 1")]
+    NoAgents,
+    #[error("{agents} robots need {agents} distinct start nodes, but the map has {nodes}")]
+    TooManyAgents { agents: usize, nodes: usize },
+    #[error("--{name} must be {rule}, got {value}")]
+    BadValue {
+        name: &'static str,
+        rule: &'static str,
+        value: f64,
+    },
+}
+
+/// The result of running a scenario.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct RunOutput {
+    #[serde(flatten)]
+    pub summary: WorldSummary,
+    pub map: String,
+    pub strategy: String,
+    pub seed: u64,
+    pub wall_s: f64,
+    #[serde(skip)]
+    pub series: Vec<Sample>,
+}
+
+impl Scenario {
+    fn check(&self) -> Result<(), ScenarioError> {
+        let bad = |name, rule, value| Err(ScenarioError::BadValue { name, rule, value });
+        if self.agents == 0 {
+            return Err(ScenarioError::NoAgents);
+        }
+        if !(self.duration_s.is_finite() && self.duration_s > 0.0) {
+            return bad("duration", "a positive number of seconds", self.duration_s);
+        }
+        if !(self.speed_mps.is_finite() && self.speed_mps > 0.0) {
+            return bad("speed", "a positive number of m/s", self.speed_mps);
+        }
+        if !(self.speed_noise.is_finite() && self.speed_noise >= 0.0) {
+            return bad("speed-noise", "a fraction ≥ 0", self.speed_noise);
+        }
+        if self.obs_radius_m.is_nan() || self.obs_radius_m < 0.0 {
+            return bad("obs-radius", "≥ 0 metres or inf", self.obs_radius_m);
+        }
+        if !(0.0..=1.0).contains(&self.comms) {
+            return bad("comms", "a fraction between 0 and 1", self.comms);
+        }
+        if let Some(b) = self.burst {
+            if !(b.is_finite() && b >= 1.0) {
+                return bad("burst", "a mean burst length ≥ 1 message", b);
+            }
+        }
+        if let Some(&t) = self
+            .attrition_s
+            .iter()
+            .find(|t| !(t.is_finite() && **t >= 0.0))
+        {
+            return bad("attrition", "times ≥ 0 seconds", t);
+        }
+        Ok(())
+    }
+
+    /// Loads the map and places the robots.
+    pub fn prepare(&self) -> Result<(Map, FleetPlan, Vec<Start>), ScenarioError> {
+        self.check()?;
+        let map = map::load(&self.map)?;
+        let plan = FleetPlan::new(&map);
+        let starts = self.starts(&map, &plan)?;
+        Ok((map, plan, starts))
+    }
+
+    fn starts(&self, map: &Map, plan: &FleetPlan) -> Result<Vec<Start>, ScenarioError> {
+        let n = self.agents;
+        match self.start {
+            StartMode::Initial => {
+                if let Some(poses) = map::initial_poses(map.name(), n) {
+                    return Ok(poses
+                        .into_iter()
+                        .map(|p| Start::AtNode(map.nearest_node_l1(p)))
+                        .collect());
+                }
+                self.random_starts(map)
+            }
+            StartMode::Random => self.random_starts(map),
+            StartMode::Tour => {
+                let tour = &plan.tour;
+                let walk = tour.walk();
+                if walk.len() < 2 {
+                    return Ok(vec![Start::AtNode(walk[0]); n]);
+                }
+                Ok((0..n)
+                    .map(|k| {
+                        let d = tour.length_m() * k as f64 / n as f64;
+                        let i = tour.segment_at(d);
+                        Start::OnEdge {
+                            from: walk[i],
+                            to: walk[(i + 1) % walk.len()],
+                            travelled_m: (d - tour.offset_m(i)) as f32,
+                        }
+                    })
+                    .collect())
+            }
+        }
+    }
+
+    fn random_starts(&self, map: &Map) -> Result<Vec<Start>, ScenarioError> {
+        let nodes = map.node_count();
+        if self.agents > nodes {
+            return Err(ScenarioError::TooManyAgents {
+                agents: self.agents,
+                nodes,
+            });
+        }
+        let mut rng = ChaCha8Rng::seed_from_u64(derive_seed(self.seed, 200));
+        Ok(sample(&mut rng, nodes, self.agents)
+            .into_iter()
+            .map(|u| Start::AtNode(u as NodeId))
+            .collect())
+    }
+
+    /// The world configuration of this scenario.
+    pub fn world_config(&self, record_series: bool) -> WorldConfig {
+        WorldConfig {
+            speed_mps: self.speed_mps,
+            speed_noise: self.speed_noise,
+            obs_radius_m: self.obs_radius_m,
+            loss: match self.burst {
+                Some(b) => LossModel::bursty(self.comms, b),
+                None => LossModel::Bernoulli {
+                    delivery: self.comms,
+                },
+            },
+            attrition_s: self.attrition_s.clone(),
+            victim: Victim::LowestId,
+            seed: self.seed,
+            record_series,
+        }
+    }
+
+    /// Runs the scenario. With `record_series` the output holds one sample
+    /// per simulated second.
+    pub fn run(&self, record_series: bool) -> Result<RunOutput, ScenarioError> {
+        let started = Instant::now();
+        let (map, plan, starts) = self.prepare()?;
+        let robots = starts
+            .into_iter()
+            .enumerate()
+            .map(|(i, s)| {
+                (
+                    s,
+                    strategy::build(self.strategy, &map, &plan, derive_seed(self.seed, i as u64)),
+                )
+            })
+            .collect();
+        let mut world = World::new(&map, self.world_config(record_series), robots);
+        let summary = world.run(self.duration_s);
+        Ok(RunOutput {
+            summary,
+            map: map.name().to_string(),
+            strategy: self.strategy.name().to_string(),
+            seed: self.seed,
+            wall_s: started.elapsed().as_secs_f64(),
+            series: world.take_series(),
+        })
+    }
+}

@@ -1,0 +1,440 @@
+//! The ground truth: robots moving on the graph, exact event-driven.
+//!
+//! Robots travel along edges at their speed; time jumps straight to the next
+//! event (an arrival, a robot waking from a wait, or an attrition), so a robot
+//! that reaches its target visits it at that exact time. On arrival the order
+//! is the reference's: record the visit (truth and the robot's own belief),
+//! decide, send, depart.
+//!
+//! Every random draw comes from a ChaCha stream derived from the world seed,
+//! one stream per concern (motion noise, radio, attrition), so the same seed
+//! gives bit-identical results and changing one fault model does not reshuffle
+//! the others.
+
+use std::cmp::Ordering;
+use std::collections::BinaryHeap;
+
+use firmware_agent::belief::{Belief, START_MARK_S};
+use firmware_agent::map::Map;
+use firmware_agent::strategy::{Context, Perception, Strategy, WAIT_S};
+use nalgebra::Point2;
+use proto::{AgentId, NodeId};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
+use serde::Serialize;
+
+use crate::faults::{Links, LossModel, Victim};
+use crate::metrics::{IdlenessSummary, IdlenessTracker, Sample};
+
+/// Where a robot begins.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Start {
+    /// At a node: it visits it at t = 0 and decides at once.
+    AtNode(NodeId),
+    /// On the edge `from → to`, `travelled_m` along it, heading for `to`.
+    OnEdge {
+        from: NodeId,
+        to: NodeId,
+        travelled_m: f32,
+    },
+}
+
+/// Physical and fault parameters of a world.
+#[derive(Clone, Debug, PartialEq)]
+pub struct WorldConfig {
+    /// Robot speed, m/s.
+    pub speed_mps: f64,
+    /// Relative standard deviation of the speed, drawn per edge traversal
+    /// (0 = exact). The speed never drops below 10 % of nominal.
+    pub speed_noise: f64,
+    /// Observation radius in metres (`f64::INFINITY` for all-seeing).
+    pub obs_radius_m: f64,
+    pub loss: LossModel,
+    /// Attrition times, seconds.
+    pub attrition_s: Vec<f64>,
+    pub victim: Victim,
+    pub seed: u64,
+    /// Keep the per-second time series.
+    pub record_series: bool,
+}
+
+impl Default for WorldConfig {
+    fn default() -> Self {
+        WorldConfig {
+            speed_mps: 0.52,
+            speed_noise: 0.0,
+            obs_radius_m: f64::INFINITY,
+            loss: LossModel::Bernoulli { delivery: 1.0 },
+            attrition_s: Vec::new(),
+            victim: Victim::LowestId,
+            seed: 0,
+            record_series: false,
+        }
+    }
+}
+
+/// What a world run produced.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct WorldSummary {
+    #[serde(flatten)]
+    pub idleness: IdlenessSummary,
+    pub decisions: u64,
+    pub agents: usize,
+    pub agents_lost: usize,
+    pub messages_sent: u64,
+    pub messages_delivered: u64,
+    pub messages_dropped: u64,
+    /// Goals that were not nodes of the map (the robot waited instead).
+    pub invalid_goals: u64,
+    pub sim_s: f64,
+}
+
+/// A robot's motion: on the edge `from → to`, departed at `depart`, arriving at
+/// `arrive` (equal nodes mean waiting at `to`).
+#[derive(Clone, Copy, Debug)]
+struct Motion {
+    from: NodeId,
+    to: NodeId,
+    depart: f64,
+    arrive: f64,
+    alive: bool,
+    /// The last node it left (`None` before it first moves).
+    previous: Option<NodeId>,
+}
+
+impl Motion {
+    fn position(&self, map: &Map, t: f64) -> Point2<f32> {
+        let (a, b) = (map.position(self.from), map.position(self.to));
+        if self.from == self.to || self.arrive <= self.depart {
+            return b;
+        }
+        let f = ((t - self.depart) / (self.arrive - self.depart)).clamp(0.0, 1.0) as f32;
+        a + (b - a) * f
+    }
+}
+
+#[derive(PartialEq)]
+struct Event {
+    t: f64,
+    robot: usize,
+}
+impl Eq for Event {}
+impl Ord for Event {
+    fn cmp(&self, o: &Self) -> Ordering {
+        // Earliest first; lower robot id first on equal times.
+        o.t.total_cmp(&self.t)
+            .then_with(|| o.robot.cmp(&self.robot))
+    }
+}
+impl PartialOrd for Event {
+    fn partial_cmp(&self, o: &Self) -> Option<Ordering> {
+        Some(self.cmp(o))
+    }
+}
+
+/// What robot `me` sees from where it is.
+struct View<'a> {
+    map: &'a Map,
+    motions: &'a [Motion],
+    truth: &'a IdlenessTracker,
+    me: usize,
+    t: f64,
+    radius: f64,
+}
+
+impl View<'_> {
+    fn within(&self, p: Point2<f32>, q: Point2<f32>) -> bool {
+        self.radius.is_infinite() || ((p - q).norm() as f64) <= self.radius
+    }
+}
+
+impl Perception for View<'_> {
+    fn visible_nodes(&self, f: &mut dyn FnMut(NodeId, f64)) {
+        let here = self.motions[self.me].position(self.map, self.t);
+        for (u, p) in self.map.positions().iter().enumerate() {
+            if self.within(here, *p) {
+                f(u as NodeId, self.truth.last_visit(u));
+            }
+        }
+    }
+
+    fn visible_peers(&self, f: &mut dyn FnMut(AgentId, Point2<f32>)) {
+        let here = self.motions[self.me].position(self.map, self.t);
+        for (i, m) in self.motions.iter().enumerate() {
+            if i != self.me && m.alive {
+                let p = m.position(self.map, self.t);
+                if self.within(here, p) {
+                    f(i as AgentId, p);
+                }
+            }
+        }
+    }
+}
+
+/// Derives an independent seed for stream `k` of seed `seed` (SplitMix64).
+pub fn derive_seed(seed: u64, k: u64) -> u64 {
+    let mut z = seed.wrapping_add(k.wrapping_add(1).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// The simulated world.
+pub struct World<'m> {
+    map: &'m Map,
+    cfg: WorldConfig,
+    strategies: Vec<Box<dyn Strategy>>,
+    beliefs: Vec<Belief>,
+    motions: Vec<Motion>,
+    events: BinaryHeap<Event>,
+    attrition: Vec<f64>,
+    next_attrition: usize,
+    truth: IdlenessTracker,
+    links: Links,
+    motion_rng: ChaCha8Rng,
+    radio_rng: ChaCha8Rng,
+    attrition_rng: ChaCha8Rng,
+    alive: usize,
+    decisions: u64,
+    sent: u64,
+    delivered: u64,
+    invalid_goals: u64,
+    t: f64,
+}
+
+impl<'m> World<'m> {
+    /// A world with one robot per `(start, strategy)`.
+    pub fn new(
+        map: &'m Map,
+        cfg: WorldConfig,
+        robots: Vec<(Start, Box<dyn Strategy>)>,
+    ) -> World<'m> {
+        let n = robots.len();
+        let mut attrition = cfg.attrition_s.clone();
+        attrition.retain(|t| t.is_finite());
+        attrition.sort_by(f64::total_cmp);
+        let stream = |k| ChaCha8Rng::seed_from_u64(derive_seed(cfg.seed, k));
+        let mut world = World {
+            map,
+            truth: IdlenessTracker::new(map.node_count(), cfg.record_series),
+            links: Links::new(cfg.loss.clone(), n),
+            motion_rng: stream(100),
+            radio_rng: stream(101),
+            attrition_rng: stream(102),
+            cfg,
+            strategies: Vec::with_capacity(n),
+            beliefs: Vec::with_capacity(n),
+            motions: Vec::with_capacity(n),
+            events: BinaryHeap::with_capacity(n + 1),
+            attrition,
+            next_attrition: 0,
+            alive: n,
+            decisions: 0,
+            sent: 0,
+            delivered: 0,
+            invalid_goals: 0,
+            t: 0.0,
+        };
+        let mut at_nodes = Vec::new();
+        for (i, (start, strategy)) in robots.into_iter().enumerate() {
+            world.strategies.push(strategy);
+            world.beliefs.push(Belief::new(map.node_count()));
+            let motion = match start {
+                Start::AtNode(u) => {
+                    at_nodes.push(i);
+                    Motion {
+                        from: u,
+                        to: u,
+                        depart: 0.0,
+                        arrive: 0.0,
+                        alive: true,
+                        previous: None,
+                    }
+                }
+                Start::OnEdge {
+                    from,
+                    to,
+                    travelled_m,
+                } => {
+                    let len = map.edge_length(from, to).unwrap_or(0.0);
+                    let remaining = (len - travelled_m).max(0.0) as f64;
+                    let arrive = remaining / world.cfg.speed_mps;
+                    world.events.push(Event {
+                        t: arrive,
+                        robot: i,
+                    });
+                    Motion {
+                        from,
+                        to,
+                        depart: arrive - len as f64 / world.cfg.speed_mps,
+                        arrive,
+                        alive: true,
+                        previous: Some(from),
+                    }
+                }
+            };
+            world.motions.push(motion);
+        }
+        world.truth.advance(0.0, n);
+        // Robots placed on nodes visit them at t = 0 and decide at once.
+        for i in at_nodes {
+            let u = world.motions[i].to;
+            world.truth.visit(u as usize);
+            world.beliefs[i].record_visit(u, START_MARK_S);
+            world.decide_and_depart(i);
+        }
+        world
+    }
+
+    /// Runs until `duration_s` and summarises.
+    pub fn run(&mut self, duration_s: f64) -> WorldSummary {
+        loop {
+            let arrival = self.events.peek().map_or(f64::INFINITY, |e| e.t);
+            let attrition = self
+                .attrition
+                .get(self.next_attrition)
+                .copied()
+                .unwrap_or(f64::INFINITY);
+            let t = arrival.min(attrition);
+            if t > duration_s {
+                break;
+            }
+            self.truth.advance(t, self.alive);
+            self.t = t;
+            if attrition <= arrival {
+                self.next_attrition += 1;
+                self.remove_one();
+                continue;
+            }
+            let Some(Event { robot, .. }) = self.events.pop() else {
+                break;
+            };
+            if !self.motions[robot].alive {
+                continue;
+            }
+            let m = &mut self.motions[robot];
+            if m.from != m.to {
+                m.previous = Some(m.from);
+                let u = m.to;
+                self.truth.visit(u as usize);
+                self.beliefs[robot].record_visit(u, t);
+            }
+            self.decide_and_depart(robot);
+        }
+        self.truth.advance(duration_s, self.alive);
+        self.t = duration_s;
+        self.summary()
+    }
+
+    fn decide_and_depart(&mut self, robot: usize) {
+        let here = self.motions[robot].to;
+        let view = View {
+            map: self.map,
+            motions: &self.motions,
+            truth: &self.truth,
+            me: robot,
+            t: self.t,
+            radius: self.cfg.obs_radius_m,
+        };
+        let ctx = Context {
+            map: self.map,
+            now: self.t,
+            agent: robot as AgentId,
+            node: here,
+            previous: self.motions[robot].previous,
+            belief: &self.beliefs[robot],
+            perception: &view,
+        };
+        let goal = self.strategies[robot].decide(&ctx);
+        self.decisions += 1;
+        self.send_outbox(robot);
+        let next = if (goal as usize) >= self.map.node_count() {
+            self.invalid_goals += 1;
+            here
+        } else if goal == here || self.map.edge_length(here, goal).is_some() {
+            goal
+        } else {
+            self.map.next_hop(here, goal)
+        };
+        let duration = match self.map.edge_length(here, next) {
+            Some(len) => len as f64 / self.speed(),
+            None => WAIT_S,
+        };
+        let m = &mut self.motions[robot];
+        m.from = here;
+        m.to = next;
+        m.depart = self.t;
+        m.arrive = self.t + duration;
+        self.events.push(Event { t: m.arrive, robot });
+    }
+
+    fn speed(&mut self) -> f64 {
+        let v = self.cfg.speed_mps;
+        if self.cfg.speed_noise <= 0.0 {
+            return v;
+        }
+        let z: f64 = StandardNormal.sample(&mut self.motion_rng);
+        v * (1.0 + self.cfg.speed_noise * z).max(0.1)
+    }
+
+    /// Broadcasts everything `sender` queued, through the lossy links.
+    fn send_outbox(&mut self, sender: usize) {
+        while let Some(body) = self.strategies[sender].poll_outbox() {
+            for to in 0..self.strategies.len() {
+                if to == sender || !self.motions[to].alive {
+                    continue;
+                }
+                self.sent += 1;
+                if self.links.delivers(sender, to, &mut self.radio_rng) {
+                    self.delivered += 1;
+                    self.strategies[to].on_message(self.t, sender as AgentId, &body);
+                }
+            }
+        }
+    }
+
+    fn remove_one(&mut self) {
+        let live: Vec<usize> = (0..self.motions.len())
+            .filter(|&i| self.motions[i].alive)
+            .collect();
+        if live.is_empty() {
+            return;
+        }
+        let victim = match self.cfg.victim {
+            Victim::LowestId => live[0],
+            Victim::Random => live[self.attrition_rng.random_range(0..live.len())],
+        };
+        self.motions[victim].alive = false;
+        self.alive -= 1;
+    }
+
+    /// Ground-truth last-visit times and metrics.
+    pub fn truth(&self) -> &IdlenessTracker {
+        &self.truth
+    }
+
+    /// Robot `i`'s position now.
+    pub fn position(&self, i: usize) -> Point2<f32> {
+        self.motions[i].position(self.map, self.t)
+    }
+
+    /// The per-second series (if recorded).
+    pub fn take_series(&mut self) -> Vec<Sample> {
+        self.truth.take_series()
+    }
+
+    fn summary(&self) -> WorldSummary {
+        WorldSummary {
+            idleness: self.truth.summary(),
+            decisions: self.decisions,
+            agents: self.motions.len(),
+            agents_lost: self.motions.len() - self.alive,
+            messages_sent: self.sent,
+            messages_delivered: self.delivered,
+            messages_dropped: self.sent - self.delivered,
+            invalid_goals: self.invalid_goals,
+            sim_s: self.t,
+        }
+    }
+}
