@@ -1,1 +1,62 @@
-fn main() {}
+//! World decisions per second: Cumberland, 6 robots, conscientious reactive,
+//! the headline faults (radius 40 m, 10 % comms, attrition at 300 s and
+//! 1100 s). Also the plain no-fault world, and cyclic. One decision = one
+//! robot choosing its next node on arrival.
+//!
+//! `cargo bench -p hil_sim` prints `thrpt` in decisions/s (criterion's
+//! "elem/s"). Single-threaded by construction.
+
+use criterion::{BatchSize, Criterion, Throughput, criterion_group, criterion_main};
+use firmware_agent::map::shipped;
+use firmware_agent::strategy::{self, FleetPlan, StrategyKind};
+use hil_sim::faults::LossModel;
+use hil_sim::world::{Start, World, WorldConfig};
+
+const DURATION_S: f64 = 36_000.0;
+
+fn bench(c: &mut Criterion) {
+    let map = shipped("cumberland").unwrap();
+    let plan = FleetPlan::new(&map);
+    let faults = WorldConfig {
+        obs_radius_m: 40.0,
+        loss: LossModel::Bernoulli { delivery: 0.1 },
+        attrition_s: vec![300.0, 1100.0],
+        ..Default::default()
+    };
+    let cases = [
+        ("cr_6_robots_headline_faults", StrategyKind::Cr, faults),
+        (
+            "cr_6_robots_no_faults",
+            StrategyKind::Cr,
+            WorldConfig::default(),
+        ),
+        (
+            "cyclic_6_robots_no_faults",
+            StrategyKind::Cyclic,
+            WorldConfig::default(),
+        ),
+    ];
+    let mut group = c.benchmark_group("world_cumberland");
+    for (name, kind, cfg) in cases {
+        let build = || {
+            let robots = (0..6u16)
+                .map(|i| {
+                    (
+                        Start::AtNode(i * 6),
+                        strategy::build(kind, &map, &plan, i as u64),
+                    )
+                })
+                .collect();
+            World::new(&map, cfg.clone(), robots)
+        };
+        let decisions = build().run(DURATION_S).decisions;
+        group.throughput(Throughput::Elements(decisions));
+        group.bench_function(name, |b| {
+            b.iter_batched(build, |mut w| w.run(DURATION_S), BatchSize::SmallInput)
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);

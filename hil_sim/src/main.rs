@@ -44,19 +44,19 @@ struct RunArgs {
     #[arg(long, default_value = "cyclic", value_parser = parse_strategy)]
     strategy: StrategyKind,
     /// Simulated duration, seconds.
-    #[arg(long, default_value_t = 1800.0)]
+    #[arg(long, default_value_t = 1800.0, allow_negative_numbers = true)]
     duration: f64,
     /// Robot speed, m/s.
-    #[arg(long, default_value_t = 0.52)]
+    #[arg(long, default_value_t = 0.52, allow_negative_numbers = true)]
     speed: f64,
     /// Relative speed noise per edge (standard deviation as a fraction of the speed).
     #[arg(long, default_value_t = 0.0)]
     speed_noise: f64,
     /// Observation radius in metres, or `inf`.
-    #[arg(long, default_value = "40", value_parser = parse_radius)]
+    #[arg(long, default_value = "40", value_parser = parse_radius, allow_negative_numbers = true)]
     obs_radius: f64,
     /// Fraction of messages delivered (0–1), independently per sender–receiver pair.
-    #[arg(long, default_value_t = 0.1)]
+    #[arg(long, default_value_t = 0.1, allow_negative_numbers = true)]
     comms: f64,
     /// Make losses bursty (Gilbert–Elliott) with this mean burst length in messages.
     #[arg(long)]

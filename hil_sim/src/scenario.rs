@@ -135,10 +135,10 @@ impl Scenario {
         if !(0.0..=1.0).contains(&self.comms) {
             return bad("comms", "a fraction between 0 and 1", self.comms);
         }
-        if let Some(b) = self.burst {
-            if !(b.is_finite() && b >= 1.0) {
-                return bad("burst", "a mean burst length ≥ 1 message", b);
-            }
+        if let Some(b) = self.burst
+            && !(b.is_finite() && b >= 1.0)
+        {
+            return bad("burst", "a mean burst length ≥ 1 message", b);
         }
         if let Some(&t) = self
             .attrition_s

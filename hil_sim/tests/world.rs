@@ -10,9 +10,13 @@ use hil_sim::world::{Start, World, WorldConfig};
 use nalgebra::Point2;
 use proto::{AgentId, Body, NodeId};
 
-/// Shuttles between two nodes and logs what it is shown.
+/// Per decision: time, node, visible nodes, visible peers.
+type Log = Arc<Mutex<Vec<(f64, NodeId, usize, usize)>>>;
+type Probes = (Vec<Box<dyn Strategy>>, Vec<Log>, Arc<Mutex<u64>>);
+
+/// Always takes its first neighbour and logs what it is shown.
 struct Probe {
-    log: Arc<Mutex<Vec<(f64, NodeId, usize, usize)>>>,
+    log: Log,
     chatty: bool,
     outbox: Option<Body>,
     received: Arc<Mutex<u64>>,
@@ -56,9 +60,7 @@ fn segment() -> Map {
     .unwrap()
 }
 
-type Log = Arc<Mutex<Vec<(f64, NodeId, usize, usize)>>>;
-
-fn probes(n: usize, chatty: bool) -> (Vec<Box<dyn Strategy>>, Vec<Log>, Arc<Mutex<u64>>) {
+fn probes(n: usize, chatty: bool) -> Probes {
     let received = Arc::new(Mutex::new(0));
     let logs: Vec<Log> = (0..n).map(|_| Arc::default()).collect();
     let s = logs
@@ -185,7 +187,7 @@ fn the_observation_radius_limits_what_a_robot_sees() {
                 if all {
                     assert_eq!((nodes, peers), (40, 1));
                 } else {
-                    assert!(nodes >= 1 && nodes < 40, "radius {radius}: {nodes} nodes");
+                    assert!((1..40).contains(&nodes), "radius {radius}: {nodes} nodes");
                 }
                 if radius == 0.0 {
                     assert_eq!((nodes, peers), (1, 0), "only the node it stands on");

@@ -1,21 +1,36 @@
 //! The fleet's wire protocol, shared by every agent, the simulator and any
-//! microcontroller peer. `no_std` and allocation-free by design.
+//! microcontroller peer.
 //!
-//! For now this holds the identifiers and the message bodies the world's bus
-//! carries; the versioned envelope, postcard encoding and CRC arrive with the
-//! coordination baselines that first need them.
+//! It is `no_std` and allocation-free so that the same types and the same
+//! bytes work on a robot's microcontroller and in the desktop simulator: a
+//! message is a plain value ([`Message`] = [`Envelope`] + [`Body`]) and the
+//! codec writes it into a buffer the caller owns ([`encode`], [`decode`]).
+//!
+//! Units are SI everywhere: times and idleness in seconds, costs in metres.
 #![no_std]
 
-use serde::{Deserialize, Serialize};
+mod codec;
+mod message;
+
+pub use codec::{
+    CRC_LEN, DecodeError, ENVELOPE_MAX_LEN, EncodeError, FRAME_OVERHEAD, MAX_ENCODED_LEN,
+    PROTOCOL_VERSION, decode, encode,
+};
+pub use message::{Body, Envelope, IdlenessVec, Invalid, MAX_IDLENESS_NODES, Message};
+
+/// The `heapless` the message types are built on, so callers name the same
+/// version (0.9) as [`IdlenessVec`].
+pub use heapless;
 
 /// Index of a robot in its fleet.
 pub type AgentId = u16;
 /// Index of a node (observation point) of the patrol graph.
 pub type NodeId = u16;
+/// Which fleet a message belongs to; the `<fleet>` of the key expressions
+/// `magec/<fleet>/...`, written in decimal there. A number rather than a name
+/// so that the envelope has a small fixed maximum size.
+pub type FleetId = u32;
 
-/// What one agent tells the others.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-pub enum Body {
-    /// `agent` reached `node` at `time_s` (seconds of fleet time).
-    Visit { node: NodeId, time_s: f64 },
-}
+/// Sender id of fleet-level notices that no robot sent (the world or a
+/// monitor), like patrolling_sim's sender `-1`.
+pub const MONITOR_ID: AgentId = AgentId::MAX;

@@ -229,11 +229,8 @@ pub fn random_graph(p: &RandomGraphParams, seed: u64) -> Result<Map, StructureEr
     let mut b = Builder::new(n, p.max_degree.max(2));
     // Prim's algorithm (dense, O(n²)), skipping nodes whose degree is full.
     let mut in_tree = vec![false; n];
-    let mut best: Vec<(f32, usize)> = vec![(f32::INFINITY, 0); n];
+    let mut best: Vec<(f32, usize)> = (0..n).map(|v| (dist(0, v), 0)).collect();
     in_tree[0] = true;
-    for v in 1..n {
-        best[v] = (dist(0, v), 0);
-    }
     for _ in 1..n {
         let Some(v) = (0..n)
             .filter(|&v| !in_tree[v])

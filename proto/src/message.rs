@@ -1,0 +1,209 @@
+//! The message types: what the classic strategies and MAGEC tell each other.
+//!
+//! The bodies follow patrolling_sim's messages (GBS visit, SEBS/CBLS intent,
+//! DTA-Greedy idleness vector, DTAP task request and bid, attrition notice)
+//! but carry SI values instead of its 0.1 s int16 units, so nothing is clamped
+//! or rounded on the way. Every type has a fixed maximum encoded size
+//! (postcard's `MaxSize`), which is what lets a peer use a fixed buffer.
+
+use core::fmt;
+
+use postcard::experimental::max_size::MaxSize;
+use serde::{Deserialize, Serialize};
+
+use crate::{AgentId, FleetId, NodeId};
+
+/// Most idleness values one [`Body::Idleness`] carries: a whole map of up to
+/// 256 nodes fits in one message; larger maps send several, each with its own
+/// `first` node.
+pub const MAX_IDLENESS_NODES: usize = 256;
+
+/// Idleness estimates in seconds, one per node from some first node on.
+pub type IdlenessVec = heapless::Vec<f32, MAX_IDLENESS_NODES>;
+
+/// Who sent a message, when, and in which fleet. On the wire it is preceded by
+/// [`PROTOCOL_VERSION`](crate::PROTOCOL_VERSION); the version is not a field
+/// because [`encode`](crate::encode) always writes the current one and
+/// [`decode`](crate::decode) accepts nothing else.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, MaxSize)]
+pub struct Envelope {
+    /// The fleet this message belongs to.
+    pub fleet: FleetId,
+    /// The sending agent ([`MONITOR_ID`](crate::MONITOR_ID) for the world).
+    pub sender: AgentId,
+    /// Per-sender sequence number, incremented for every message sent, so a
+    /// receiver can count losses and drop duplicates.
+    pub seq: u32,
+    /// When it was sent, in seconds of fleet time.
+    pub time_s: f64,
+}
+
+/// What one agent tells the others.
+///
+/// About 1 KiB in memory whatever the variant, because `Idleness` holds its
+/// vector inline (no allocator here); lower [`MAX_IDLENESS_NODES`] to shrink it.
+#[allow(
+    clippy::large_enum_variant,
+    reason = "no_std has no Box; one message carries a whole map's idleness"
+)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, MaxSize)]
+pub enum Body {
+    /// The sender reached `node` at `time_s` (seconds of fleet time). GBS.
+    Visit { node: NodeId, time_s: f64 },
+    /// The sender reached `node` at `time_s` and goes to `next`. SEBS, CBLS.
+    Intent {
+        node: NodeId,
+        next: NodeId,
+        time_s: f64,
+    },
+    /// The sender's idleness estimate (seconds) of nodes `first`,
+    /// `first + 1`, ..., and the node it goes to next. DTA-Greedy, DTAP.
+    Idleness {
+        first: NodeId,
+        idleness_s: IdlenessVec,
+        next: NodeId,
+    },
+    /// DTAP: the sender auctions `node` and opens with its own `bid`
+    /// (a path cost in metres; lower wins).
+    TaskRequest { node: NodeId, bid: f32 },
+    /// DTAP: the sender's bid for `node`, in reply to a task request.
+    Bid { node: NodeId, bid: f32 },
+    /// Agent `lost` has left the fleet (attrition).
+    AttritionNotice { lost: AgentId },
+}
+
+/// One message: envelope and body.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, MaxSize)]
+pub struct Message {
+    pub envelope: Envelope,
+    pub body: Body,
+}
+
+/// Why a well-formed message is still refused: a value no correct sender
+/// produces, which would poison a receiver's belief (a NaN time never ages
+/// out; a negative idleness or bid wins every comparison).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Invalid {
+    /// A time, idleness or bid is NaN or infinite.
+    NonFinite,
+    /// An idleness or bid is negative.
+    Negative,
+    /// An idleness vector runs past the largest [`NodeId`].
+    NodeOutOfRange,
+}
+
+impl fmt::Display for Invalid {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            Invalid::NonFinite => "a time, idleness or bid is NaN or infinite",
+            Invalid::Negative => "an idleness or bid is negative",
+            Invalid::NodeOutOfRange => "an idleness vector runs past the largest node id",
+        })
+    }
+}
+
+impl core::error::Error for Invalid {}
+
+impl Message {
+    /// Checks the values the types alone cannot: see [`Invalid`].
+    pub fn validate(&self) -> Result<(), Invalid> {
+        time(self.envelope.time_s)?;
+        match &self.body {
+            Body::Visit { time_s, .. } | Body::Intent { time_s, .. } => time(*time_s),
+            Body::Idleness {
+                first, idleness_s, ..
+            } => {
+                if usize::from(*first) + idleness_s.len() > usize::from(NodeId::MAX) + 1 {
+                    return Err(Invalid::NodeOutOfRange);
+                }
+                idleness_s.iter().try_for_each(|&v| non_negative(v))
+            }
+            Body::TaskRequest { bid, .. } | Body::Bid { bid, .. } => non_negative(*bid),
+            Body::AttritionNotice { .. } => Ok(()),
+        }
+    }
+}
+
+fn time(t: f64) -> Result<(), Invalid> {
+    if t.is_finite() {
+        Ok(())
+    } else {
+        Err(Invalid::NonFinite)
+    }
+}
+
+fn non_negative(v: f32) -> Result<(), Invalid> {
+    if !v.is_finite() {
+        Err(Invalid::NonFinite)
+    } else if v < 0.0 {
+        Err(Invalid::Negative)
+    } else {
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn msg(body: Body) -> Message {
+        Message {
+            envelope: Envelope {
+                fleet: 1,
+                sender: 2,
+                seq: 3,
+                time_s: 4.0,
+            },
+            body,
+        }
+    }
+
+    #[test]
+    fn non_finite_times_are_invalid() {
+        for t in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+            let mut m = msg(Body::Visit {
+                node: 0,
+                time_s: 1.0,
+            });
+            m.envelope.time_s = t;
+            assert_eq!(m.validate(), Err(Invalid::NonFinite));
+            let m = msg(Body::Intent {
+                node: 0,
+                next: 1,
+                time_s: t,
+            });
+            assert_eq!(m.validate(), Err(Invalid::NonFinite));
+        }
+    }
+
+    #[test]
+    fn idleness_and_bids_must_be_finite_and_non_negative() {
+        let idl = |v: f32| Body::Idleness {
+            first: 0,
+            idleness_s: IdlenessVec::from_slice(&[1.0, v]).unwrap(),
+            next: 0,
+        };
+        assert_eq!(msg(idl(0.0)).validate(), Ok(()));
+        assert_eq!(msg(idl(f32::NAN)).validate(), Err(Invalid::NonFinite));
+        assert_eq!(msg(idl(-1.0)).validate(), Err(Invalid::Negative));
+        let bid = |bid: f32| Body::Bid { node: 0, bid };
+        assert_eq!(msg(bid(999_999.0)).validate(), Ok(()));
+        assert_eq!(msg(bid(f32::INFINITY)).validate(), Err(Invalid::NonFinite));
+        assert_eq!(msg(bid(-0.5)).validate(), Err(Invalid::Negative));
+    }
+
+    #[test]
+    fn idleness_vector_must_fit_node_ids() {
+        let vec = |first: NodeId, n: usize| Body::Idleness {
+            first,
+            idleness_s: (0..n).map(|_| 0.0).collect(),
+            next: 0,
+        };
+        assert_eq!(msg(vec(NodeId::MAX, 1)).validate(), Ok(()));
+        assert_eq!(
+            msg(vec(NodeId::MAX, 2)).validate(),
+            Err(Invalid::NodeOutOfRange)
+        );
+        assert_eq!(msg(vec(u16::MAX - 255, 256)).validate(), Ok(()));
+    }
+}

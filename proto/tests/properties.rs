@@ -1,0 +1,124 @@
+//! Property tests: the codec round-trips any valid message and turns any other
+//! byte string into an error, never a panic.
+
+use crc::{CRC_32_ISCSI, Crc};
+use proptest::prelude::*;
+use proto::{
+    Body, CRC_LEN, DecodeError, Envelope, IdlenessVec, MAX_ENCODED_LEN, MAX_IDLENESS_NODES,
+    Message, NodeId, PROTOCOL_VERSION, decode, encode,
+};
+
+const CRC: Crc<u32> = Crc::<u32>::new(&CRC_32_ISCSI);
+
+fn time() -> impl Strategy<Value = f64> {
+    prop_oneof![Just(0.0), -1.0e12..1.0e12f64]
+}
+
+fn cost() -> impl Strategy<Value = f32> {
+    prop_oneof![Just(0.0f32), 0.0..1.0e7f32]
+}
+
+fn envelope() -> impl Strategy<Value = Envelope> {
+    (any::<u32>(), any::<u16>(), any::<u32>(), time()).prop_map(|(fleet, sender, seq, time_s)| {
+        Envelope {
+            fleet,
+            sender,
+            seq,
+            time_s,
+        }
+    })
+}
+
+fn idleness() -> impl Strategy<Value = Body> {
+    (
+        prop::collection::vec(cost(), 0..=MAX_IDLENESS_NODES),
+        any::<u16>(),
+    )
+        .prop_flat_map(|(values, next)| {
+            let last_first = NodeId::MAX - values.len().saturating_sub(1) as NodeId;
+            (Just(values), 0..=last_first, Just(next))
+        })
+        .prop_map(|(values, first, next)| Body::Idleness {
+            first,
+            idleness_s: IdlenessVec::from_slice(&values).unwrap(),
+            next,
+        })
+}
+
+fn body() -> impl Strategy<Value = Body> {
+    prop_oneof![
+        (any::<u16>(), time()).prop_map(|(node, time_s)| Body::Visit { node, time_s }),
+        (any::<u16>(), any::<u16>(), time()).prop_map(|(node, next, time_s)| Body::Intent {
+            node,
+            next,
+            time_s
+        }),
+        idleness(),
+        (any::<u16>(), cost()).prop_map(|(node, bid)| Body::TaskRequest { node, bid }),
+        (any::<u16>(), cost()).prop_map(|(node, bid)| Body::Bid { node, bid }),
+        any::<u16>().prop_map(|lost| Body::AttritionNotice { lost }),
+    ]
+}
+
+fn message() -> impl Strategy<Value = Message> {
+    (envelope(), body()).prop_map(|(envelope, body)| Message { envelope, body })
+}
+
+/// `msg` encoded, with its length.
+fn encoded(msg: &Message) -> ([u8; MAX_ENCODED_LEN], usize) {
+    let mut buf = [0u8; MAX_ENCODED_LEN];
+    let len = encode(msg, &mut buf).unwrap().len();
+    (buf, len)
+}
+
+proptest! {
+    #[test]
+    fn valid_messages_round_trip(msg in message()) {
+        let (buf, len) = encoded(&msg);
+        prop_assert!(len <= MAX_ENCODED_LEN);
+        prop_assert_eq!(decode(&buf[..len]), Ok(msg));
+    }
+
+    #[test]
+    fn random_bytes_never_panic(bytes in prop::collection::vec(any::<u8>(), 0..2 * MAX_ENCODED_LEN)) {
+        let _ = decode(&bytes);
+    }
+
+    /// Random bodies behind the right version byte and a matching CRC, so
+    /// they get past the CRC check into the parser.
+    #[test]
+    fn random_payloads_with_valid_crc_never_panic(
+        bytes in prop::collection::vec(any::<u8>(), 0..2 * MAX_ENCODED_LEN)
+    ) {
+        let mut frame = Vec::with_capacity(bytes.len() + 1 + CRC_LEN);
+        frame.push(PROTOCOL_VERSION);
+        frame.extend_from_slice(&bytes);
+        frame.extend_from_slice(&CRC.checksum(&frame).to_le_bytes());
+        if let Ok(msg) = decode(&frame) {
+            prop_assert_eq!(msg.validate(), Ok(()));
+        }
+    }
+
+    #[test]
+    fn truncations_are_rejected(msg in message(), cut in any::<prop::sample::Index>()) {
+        let (buf, len) = encoded(&msg);
+        let cut = cut.index(len);
+        prop_assert!(decode(&buf[..cut]).is_err());
+    }
+
+    #[test]
+    fn bit_flips_are_rejected(msg in message(), bit in any::<prop::sample::Index>()) {
+        let (mut buf, len) = encoded(&msg);
+        let bit = bit.index(len * 8);
+        buf[bit / 8] ^= 1 << (bit % 8);
+        prop_assert_eq!(decode(&buf[..len]), Err(DecodeError::BadCrc));
+    }
+
+    #[test]
+    fn wrong_version_is_rejected(msg in message(), version in any::<u8>()) {
+        prop_assume!(version != PROTOCOL_VERSION);
+        let mut buf = [0u8; MAX_ENCODED_LEN];
+        let frame = postcard::to_slice_crc32(&(version, &msg), &mut buf, CRC.digest()).unwrap();
+        prop_assert_eq!(decode(frame), Err(DecodeError::UnsupportedVersion { found: version }));
+    }
+}
