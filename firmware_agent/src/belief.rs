@@ -5,7 +5,7 @@
 //! consistent belief, in any order, and duplicates are harmless. Peers and
 //! attrition beliefs join this module with the coordination strategies.
 
-use proto::NodeId;
+use proto::{Body, NodeId};
 
 /// The reference marks an agent's start node as visited slightly after the
 /// others (0.1 s) "to avoid going back at the initial vertex": with every
@@ -62,6 +62,20 @@ impl Belief {
         now - self.last_visit[node as usize]
     }
 
+    /// Folds what a peer's message says about visits into the belief: a
+    /// visit or an intent reports that its sender reached a node. A report
+    /// dated in the future (clock skew, or a forgery) counts as happening
+    /// `now`. Returns `false` for a report about a node this map lacks
+    /// (ignored); bodies that say nothing about visits return `true`.
+    pub fn apply(&mut self, body: &Body, now: f64) -> bool {
+        match body {
+            Body::Visit { node, time_s } | Body::Intent { node, time_s, .. } => {
+                self.record_visit(*node, time_s.min(now))
+            }
+            _ => true,
+        }
+    }
+
     /// Folds another belief into this one (per-node maximum).
     pub fn merge(&mut self, other: &Belief) {
         for (a, b) in self.last_visit.iter_mut().zip(&other.last_visit) {
@@ -92,5 +106,38 @@ mod tests {
         ab.merge(&again);
         assert_eq!(ab, again);
         assert_eq!(ab.idleness(1, 10.0), 3.0);
+    }
+
+    #[test]
+    fn messages_fold_in_and_unknown_nodes_are_refused() {
+        let mut b = Belief::new(3);
+        assert!(b.apply(
+            &Body::Visit {
+                node: 1,
+                time_s: 4.0
+            },
+            5.0
+        ));
+        assert!(b.apply(
+            &Body::Intent {
+                node: 2,
+                next: 0,
+                time_s: 9.0
+            },
+            5.0
+        ));
+        assert_eq!(
+            (b.last_visit(1), b.last_visit(2)),
+            (4.0, 5.0),
+            "future reports clamp to now"
+        );
+        assert!(!b.apply(
+            &Body::Visit {
+                node: 7,
+                time_s: 1.0
+            },
+            5.0
+        ));
+        assert!(b.apply(&Body::AttritionNotice { lost: 3 }, 5.0));
     }
 }

@@ -33,10 +33,18 @@ pub struct Tour {
 }
 
 impl Tour {
-    /// Solves the tour with `restarts` seeded random starts.
+    /// Solves the tour through every node with `restarts` seeded random starts.
     pub fn solve(map: &Map, restarts: usize, seed: u64) -> Tour {
-        let n = map.node_count();
-        let d = |a: usize, b: usize| map.distance(a as NodeId, b as NodeId) as f64;
+        let all: Vec<NodeId> = (0..map.node_count() as NodeId).collect();
+        Tour::solve_over(map, &all, restarts, seed)
+    }
+
+    /// Solves the shortest closed walk through `nodes` (a subset of the map;
+    /// the walk may pass through other nodes on its way). It starts at the
+    /// lowest-numbered node of the subset. An empty subset gives an empty walk.
+    pub fn solve_over(map: &Map, nodes: &[NodeId], restarts: usize, seed: u64) -> Tour {
+        let d = |a: usize, b: usize| map.distance(nodes[a], nodes[b]) as f64;
+        let n = nodes.len();
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let mut best: Option<(f64, Vec<usize>)> = None;
         for _ in 0..restarts.max(1) {
@@ -48,9 +56,15 @@ impl Tour {
                 best = Some((len, order));
             }
         }
-        let (_, mut order) = best.unwrap_or_default();
-        // Canonical rotation: start at node 0.
-        if let Some(p) = order.iter().position(|&v| v == 0) {
+        let (_, order) = best.unwrap_or_default();
+        let mut order: Vec<usize> = order.into_iter().map(|i| nodes[i] as usize).collect();
+        // Canonical rotation: start at the subset's lowest node.
+        if let Some(p) = order
+            .iter()
+            .enumerate()
+            .min_by_key(|&(_, &v)| v)
+            .map(|(i, _)| i)
+        {
             order.rotate_left(p);
         }
         Tour::from_order(map, &order)
@@ -60,6 +74,13 @@ impl Tour {
     /// paths) into a walk along edges.
     fn from_order(map: &Map, order: &[usize]) -> Tour {
         let mut walk: Vec<NodeId> = Vec::new();
+        if order.is_empty() {
+            return Tour {
+                walk,
+                offsets: Vec::new(),
+                length_m: 0.0,
+            };
+        }
         for (i, &a) in order.iter().enumerate() {
             let b = order[(i + 1) % order.len()] as NodeId;
             let mut u = a as NodeId;
@@ -234,6 +255,20 @@ mod tests {
             assert_eq!(t.segment_at(0.0), 0);
             assert_eq!(t.segment_at(t.length_m() - 1e-6), w.len() - 1);
         }
+    }
+
+    #[test]
+    fn subset_tours_visit_the_subset() {
+        let m = shipped("cumberland").unwrap();
+        let subset = [3, 17, 22, 39];
+        let t = Tour::solve_over(&m, &subset, 8, 1);
+        for u in subset {
+            assert!(t.walk().contains(&u));
+        }
+        assert_eq!(t.walk()[0], 3);
+        let single = Tour::solve_over(&m, &[5], 4, 1);
+        assert_eq!((single.walk(), single.length_m()), (&[5][..], 0.0));
+        assert!(Tour::solve_over(&m, &[], 4, 1).walk().is_empty());
     }
 
     #[test]

@@ -1,7 +1,7 @@
-//! World decisions per second: Cumberland, 6 robots, conscientious reactive,
+//! World decisions per second: Cumberland, 6 robots, every strategy, with
 //! the headline faults (radius 40 m, 10 % comms, attrition at 300 s and
-//! 1100 s). Also the plain no-fault world, and cyclic. One decision = one
-//! robot choosing its next node on arrival.
+//! 1100 s), plus conscientious reactive without faults. One decision = one
+//! robot choosing its next node on arrival (messages it sets off included).
 //!
 //! `cargo bench -p hil_sim` prints `thrpt` in decisions/s (criterion's
 //! "elem/s"). Single-threaded by construction.
@@ -16,34 +16,27 @@ const DURATION_S: f64 = 36_000.0;
 
 fn bench(c: &mut Criterion) {
     let map = shipped("cumberland").unwrap();
-    let plan = FleetPlan::new(&map);
+    let plan = FleetPlan::new(&map, (0..6u16).map(|i| i * 6).collect());
     let faults = WorldConfig {
         obs_radius_m: 40.0,
         loss: LossModel::Bernoulli { delivery: 0.1 },
         attrition_s: vec![300.0, 1100.0],
         ..Default::default()
     };
-    let cases = [
-        ("cr_6_robots_headline_faults", StrategyKind::Cr, faults),
-        (
-            "cr_6_robots_no_faults",
-            StrategyKind::Cr,
-            WorldConfig::default(),
-        ),
-        (
-            "cyclic_6_robots_no_faults",
-            StrategyKind::Cyclic,
-            WorldConfig::default(),
-        ),
-    ];
+    let mut cases = vec![("cr_no_faults".to_string(), StrategyKind::Cr, WorldConfig::default())];
+    for k in StrategyKind::ALL {
+        cases.push((format!("{k}_headline_faults"), k, faults.clone()));
+    }
     let mut group = c.benchmark_group("world_cumberland");
+    group.measurement_time(std::time::Duration::from_secs(3));
+    group.warm_up_time(std::time::Duration::from_secs(1));
     for (name, kind, cfg) in cases {
         let build = || {
             let robots = (0..6u16)
                 .map(|i| {
                     (
                         Start::AtNode(i * 6),
-                        strategy::build(kind, &map, &plan, i as u64),
+                        strategy::build(kind, &map, &plan, i, i as u64),
                     )
                 })
                 .collect();
@@ -51,7 +44,7 @@ fn bench(c: &mut Criterion) {
         };
         let decisions = build().run(DURATION_S).decisions;
         group.throughput(Throughput::Elements(decisions));
-        group.bench_function(name, |b| {
+        group.bench_function(&name, |b| {
             b.iter_batched(build, |mut w| w.run(DURATION_S), BatchSize::SmallInput)
         });
     }

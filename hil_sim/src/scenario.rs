@@ -1,11 +1,13 @@
 //! A patrol scenario: which map, how many robots, which strategy, which
 //! faults; and running it in the event-driven world.
 
+use std::sync::Arc;
 use std::time::Instant;
 
 use firmware_agent::map::{self, LoadError, Map};
 use firmware_agent::strategy::{self, FleetPlan, StrategyKind};
-use proto::NodeId;
+use firmware_agent::tour::{DEFAULT_RESTARTS, FLEET_TOUR_SEED, Tour};
+use proto::{AgentId, NodeId};
 use rand::SeedableRng;
 use rand::seq::index::sample;
 use rand_chacha::ChaCha8Rng;
@@ -20,7 +22,8 @@ use crate::world::{Start, World, WorldConfig, WorldSummary, derive_seed};
 #[serde(rename_all = "lowercase")]
 pub enum StartMode {
     /// The reference's initial poses where the map has them (snapped to the
-    /// L1-nearest node), else seeded random distinct nodes.
+    /// L1-nearest node), else seeded random nodes (distinct while there are
+    /// enough).
     Initial,
     /// Seeded random distinct nodes.
     Random,
@@ -91,8 +94,6 @@ pub enum ScenarioError {
     Map(#[from] LoadError),
     #[error("--agents must be at least 1")]
     NoAgents,
-    #[error("{agents} robots need {agents} distinct start nodes, but the map has {nodes}")]
-    TooManyAgents { agents: usize, nodes: usize },
     #[error("--{name} must be {rule}, got {value}")]
     BadValue {
         name: &'static str,
@@ -154,12 +155,23 @@ impl Scenario {
     pub fn prepare(&self) -> Result<(Map, FleetPlan, Vec<Start>), ScenarioError> {
         self.check()?;
         let map = map::load(&self.map)?;
-        let plan = FleetPlan::new(&map);
-        let starts = self.starts(&map, &plan)?;
+        let tour = Tour::solve(&map, DEFAULT_RESTARTS, FLEET_TOUR_SEED);
+        let starts = self.starts(&map, &tour)?;
+        let origins = starts
+            .iter()
+            .map(|s| match *s {
+                Start::AtNode(u) => u,
+                Start::OnEdge { to, .. } => to,
+            })
+            .collect();
+        let plan = FleetPlan {
+            tour: Arc::new(tour),
+            origins,
+        };
         Ok((map, plan, starts))
     }
 
-    fn starts(&self, map: &Map, plan: &FleetPlan) -> Result<Vec<Start>, ScenarioError> {
+    fn starts(&self, map: &Map, tour: &Tour) -> Result<Vec<Start>, ScenarioError> {
         let n = self.agents;
         match self.start {
             StartMode::Initial => {
@@ -169,11 +181,10 @@ impl Scenario {
                         .map(|p| Start::AtNode(map.nearest_node_l1(p)))
                         .collect());
                 }
-                self.random_starts(map)
+                Ok(self.random_starts(map))
             }
-            StartMode::Random => self.random_starts(map),
+            StartMode::Random => Ok(self.random_starts(map)),
             StartMode::Tour => {
-                let tour = &plan.tour;
                 let walk = tour.walk();
                 if walk.len() < 2 {
                     return Ok(vec![Start::AtNode(walk[0]); n]);
@@ -193,19 +204,18 @@ impl Scenario {
         }
     }
 
-    fn random_starts(&self, map: &Map) -> Result<Vec<Start>, ScenarioError> {
+    /// Seeded random start nodes, distinct while the map has enough; with
+    /// more robots than nodes, the extra robots share nodes (a new random
+    /// permutation for each round).
+    fn random_starts(&self, map: &Map) -> Vec<Start> {
         let nodes = map.node_count();
-        if self.agents > nodes {
-            return Err(ScenarioError::TooManyAgents {
-                agents: self.agents,
-                nodes,
-            });
-        }
         let mut rng = ChaCha8Rng::seed_from_u64(derive_seed(self.seed, 200));
-        Ok(sample(&mut rng, nodes, self.agents)
-            .into_iter()
-            .map(|u| Start::AtNode(u as NodeId))
-            .collect())
+        let mut starts = Vec::with_capacity(self.agents);
+        while starts.len() < self.agents {
+            let take = (self.agents - starts.len()).min(nodes);
+            starts.extend(sample(&mut rng, nodes, take).into_iter().map(|u| Start::AtNode(u as NodeId)));
+        }
+        starts
     }
 
     /// The world configuration of this scenario.
@@ -238,7 +248,13 @@ impl Scenario {
             .map(|(i, s)| {
                 (
                     s,
-                    strategy::build(self.strategy, &map, &plan, derive_seed(self.seed, i as u64)),
+                    strategy::build(
+                        self.strategy,
+                        &map,
+                        &plan,
+                        i as AgentId,
+                        derive_seed(self.seed, i as u64),
+                    ),
                 )
             })
             .collect();

@@ -12,13 +12,13 @@
 //! the others.
 
 use std::cmp::Ordering;
-use std::collections::BinaryHeap;
+use std::collections::{BinaryHeap, VecDeque};
 
 use firmware_agent::belief::{Belief, START_MARK_S};
 use firmware_agent::map::Map;
-use firmware_agent::strategy::{Context, Perception, Strategy, WAIT_S};
+use firmware_agent::strategy::{Context, MessageContext, Perception, Strategy, WAIT_S};
 use nalgebra::Point2;
-use proto::{AgentId, NodeId};
+use proto::{AgentId, Body, Envelope, MAX_ENCODED_LEN, MONITOR_ID, Message, NodeId};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
@@ -82,9 +82,12 @@ pub struct WorldSummary {
     pub decisions: u64,
     pub agents: usize,
     pub agents_lost: usize,
+    /// Copies sent: one per (message, live receiver) pair.
     pub messages_sent: u64,
     pub messages_delivered: u64,
     pub messages_dropped: u64,
+    /// Delivered messages the receiver ignored (unknown node or agent).
+    pub messages_ignored: u64,
     /// Goals that were not nodes of the map (the robot waited instead).
     pub invalid_goals: u64,
     pub sim_s: f64,
@@ -180,6 +183,16 @@ pub fn derive_seed(seed: u64, k: u64) -> u64 {
     z ^ (z >> 31)
 }
 
+/// Most messages one decision may set in motion (requests, replies, their
+/// replies…). A strategy that exceeds it is looping; the rest are dropped
+/// and counted.
+pub const MAX_CASCADE: usize = 10_000;
+
+/// Sender index of the monitor (the world announcing attrition) in the links.
+fn monitor_link(robots: usize) -> usize {
+    robots
+}
+
 /// The simulated world.
 pub struct World<'m> {
     map: &'m Map,
@@ -199,7 +212,13 @@ pub struct World<'m> {
     decisions: u64,
     sent: u64,
     delivered: u64,
+    ignored: u64,
     invalid_goals: u64,
+    /// Per-sender sequence numbers (the monitor last).
+    seq: Vec<u32>,
+    /// Messages waiting to be delivered, with their sender index.
+    in_flight: VecDeque<(usize, Body)>,
+    wire: Box<[u8; MAX_ENCODED_LEN]>,
     t: f64,
 }
 
@@ -218,7 +237,8 @@ impl<'m> World<'m> {
         let mut world = World {
             map,
             truth: IdlenessTracker::new(map.node_count(), cfg.record_series),
-            links: Links::new(cfg.loss.clone(), n),
+            // One more sender row for the monitor's attrition notices.
+            links: Links::new(cfg.loss.clone(), n + 1),
             motion_rng: stream(100),
             radio_rng: stream(101),
             attrition_rng: stream(102),
@@ -233,7 +253,11 @@ impl<'m> World<'m> {
             decisions: 0,
             sent: 0,
             delivered: 0,
+            ignored: 0,
             invalid_goals: 0,
+            seq: vec![0; n + 1],
+            in_flight: VecDeque::with_capacity(64),
+            wire: Box::new([0; MAX_ENCODED_LEN]),
             t: 0.0,
         };
         let mut at_nodes = Vec::new();
@@ -348,7 +372,7 @@ impl<'m> World<'m> {
         };
         let goal = self.strategies[robot].decide(&ctx);
         self.decisions += 1;
-        self.send_outbox(robot);
+        self.exchange(robot);
         let next = if (goal as usize) >= self.map.node_count() {
             self.invalid_goals += 1;
             here
@@ -378,18 +402,107 @@ impl<'m> World<'m> {
         v * (1.0 + self.cfg.speed_noise * z).max(0.1)
     }
 
-    /// Broadcasts everything `sender` queued, through the lossy links.
-    fn send_outbox(&mut self, sender: usize) {
-        while let Some(body) = self.strategies[sender].poll_outbox() {
-            for to in 0..self.strategies.len() {
-                if to == sender || !self.motions[to].alive {
+    /// Sends what `robot` queued and everything that sets off, until no
+    /// message is in flight; then lets `robot` conclude (`on_settled`) and
+    /// repeats while that queues more.
+    fn exchange(&mut self, robot: usize) {
+        let mut budget = MAX_CASCADE;
+        loop {
+            self.queue_outbox(robot);
+            if self.in_flight.is_empty() {
+                return;
+            }
+            while let Some((sender, body)) = self.in_flight.pop_front() {
+                if budget == 0 {
+                    // Count the copies that would have gone out as dropped.
+                    let receivers = self.live_receivers(sender) as u64;
+                    self.sent += receivers;
                     continue;
                 }
-                self.sent += 1;
-                if self.links.delivers(sender, to, &mut self.radio_rng) {
-                    self.delivered += 1;
-                    self.strategies[to].on_message(self.t, sender as AgentId, &body);
-                }
+                budget -= 1;
+                self.broadcast(sender, &body);
+            }
+            let ctx = MessageContext {
+                map: self.map,
+                now: self.t,
+                agent: robot as AgentId,
+                belief: &self.beliefs[robot],
+            };
+            self.strategies[robot].on_settled(&ctx);
+            if budget == 0 {
+                while self.strategies[robot].poll_outbox().is_some() {}
+                return;
+            }
+        }
+    }
+
+    fn queue_outbox(&mut self, robot: usize) {
+        while let Some(body) = self.strategies[robot].poll_outbox() {
+            self.in_flight.push_back((robot, body));
+        }
+    }
+
+    fn live_receivers(&self, sender: usize) -> usize {
+        (0..self.motions.len())
+            .filter(|&i| i != sender && self.motions[i].alive)
+            .count()
+    }
+
+    /// One message from `sender` (a robot index, or the monitor) to every
+    /// other live robot, each copy through its own lossy link. The message
+    /// travels as bytes: encoded once with the wire codec and decoded again,
+    /// so the world exercises the same path as the radio.
+    fn broadcast(&mut self, sender: usize, body: &Body) {
+        let robots = self.motions.len();
+        let sender_id = if sender == monitor_link(robots) {
+            MONITOR_ID
+        } else {
+            sender as AgentId
+        };
+        let seq = &mut self.seq[sender];
+        *seq = seq.wrapping_add(1);
+        let msg = Message {
+            envelope: Envelope {
+                fleet: 0,
+                sender: sender_id,
+                seq: *seq,
+                time_s: self.t,
+            },
+            body: body.clone(),
+        };
+        let receivers = self.live_receivers(sender);
+        let decoded = proto::encode(&msg, &mut self.wire[..])
+            .ok()
+            .and_then(|b| proto::decode(b).ok());
+        let Some(msg) = decoded else {
+            // A body the codec refuses (e.g. a NaN time) never leaves the robot.
+            self.sent += receivers as u64;
+            return;
+        };
+        for to in 0..robots {
+            if to == sender || !self.motions[to].alive {
+                continue;
+            }
+            self.sent += 1;
+            if !self.links.delivers(sender, to, &mut self.radio_rng) {
+                continue;
+            }
+            self.delivered += 1;
+            let from = msg.envelope.sender;
+            let known_sender = from == MONITOR_ID || (from as usize) < robots;
+            let fits_belief = self.beliefs[to].apply(&msg.body, self.t);
+            let ctx = MessageContext {
+                map: self.map,
+                now: self.t,
+                agent: to as AgentId,
+                belief: &self.beliefs[to],
+            };
+            let handled = known_sender && self.strategies[to].on_message(&ctx, from, &msg.body);
+            if !(handled && fits_belief) {
+                self.ignored += 1;
+            }
+            while let Some(reply) = self.strategies[to].poll_outbox() {
+                self.in_flight.push_back((to, reply));
             }
         }
     }
@@ -407,6 +520,18 @@ impl<'m> World<'m> {
         };
         self.motions[victim].alive = false;
         self.alive -= 1;
+        // Announce it to the survivors through the same lossy links, as the
+        // reference's monitor does.
+        let monitor = monitor_link(self.motions.len());
+        self.broadcast(
+            monitor,
+            &Body::AttritionNotice {
+                lost: victim as AgentId,
+            },
+        );
+        while let Some((sender, body)) = self.in_flight.pop_front() {
+            self.broadcast(sender, &body);
+        }
     }
 
     /// Ground-truth last-visit times and metrics.
@@ -433,6 +558,7 @@ impl<'m> World<'m> {
             messages_sent: self.sent,
             messages_delivered: self.delivered,
             messages_dropped: self.sent - self.delivered,
+            messages_ignored: self.ignored,
             invalid_goals: self.invalid_goals,
             sim_s: self.t,
         }

@@ -113,6 +113,18 @@ fn a_bad_map_file_names_file_and_line() {
 }
 
 #[test]
+fn every_strategy_runs_on_every_shipped_map() {
+    for map in firmware_agent::map::SHIPPED_MAPS {
+        for k in firmware_agent::strategy::StrategyKind::ALL {
+            let (code, stdout, stderr) = hil_sim(&["run", "--map", map, "--strategy", k.name(), "--json"]);
+            assert_eq!(code, 0, "{map} {k}: {stderr}");
+            let v: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+            assert!(v["avg_idleness_s"].as_f64().is_some_and(|a| a > 0.0), "{map} {k}");
+        }
+    }
+}
+
+#[test]
 fn maps_lists_every_shipped_map_with_its_tour() {
     let (code, stdout, _) = hil_sim(&["maps", "--json"]);
     assert_eq!(code, 0);

@@ -4,7 +4,7 @@
 use std::sync::{Arc, Mutex};
 
 use firmware_agent::map::{Map, shipped};
-use firmware_agent::strategy::{self, Context, FleetPlan, Strategy, StrategyKind};
+use firmware_agent::strategy::{self, Context, FleetPlan, MessageContext, Strategy, StrategyKind};
 use hil_sim::faults::LossModel;
 use hil_sim::world::{Start, World, WorldConfig};
 use nalgebra::Point2;
@@ -42,8 +42,9 @@ impl Strategy for Probe {
         }
         ctx.map.neighbours(ctx.node)[0]
     }
-    fn on_message(&mut self, _now: f64, _from: AgentId, _body: &Body) {
+    fn on_message(&mut self, _ctx: &MessageContext, _from: AgentId, _body: &Body) -> bool {
         *self.received.lock().unwrap() += 1;
+        true
     }
     fn poll_outbox(&mut self) -> Option<Body> {
         self.outbox.take()
@@ -106,12 +107,12 @@ fn robots_arrive_at_exact_times() {
 #[test]
 fn attrition_removes_the_lowest_id_robot_at_the_given_times() {
     let map = shipped("cumberland").unwrap();
-    let plan = FleetPlan::new(&map);
+    let plan = FleetPlan::new(&map, (0..6u16).map(|i| i * 5).collect());
     let robots = (0..6)
         .map(|i| {
             (
                 Start::AtNode(i * 5),
-                strategy::build(StrategyKind::Cr, &map, &plan, i as u64),
+                strategy::build(StrategyKind::Cr, &map, &plan, i, i as u64),
             )
         })
         .collect();
@@ -200,13 +201,13 @@ fn the_observation_radius_limits_what_a_robot_sees() {
 #[test]
 fn exact_and_sampled_idleness_agree() {
     let map = shipped("cumberland").unwrap();
-    let plan = FleetPlan::new(&map);
+    let plan = FleetPlan::new(&map, (0..6u16).map(|i| i * 6).collect());
     for k in StrategyKind::ALL {
         let robots = (0..6)
             .map(|i| {
                 (
                     Start::AtNode(i * 6),
-                    strategy::build(k, &map, &plan, i as u64),
+                    strategy::build(k, &map, &plan, i, i as u64),
                 )
             })
             .collect();

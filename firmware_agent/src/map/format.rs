@@ -136,6 +136,11 @@ struct Entry {
     line: usize,
 }
 
+struct Records {
+    resolution: f64,
+    nodes: Vec<Record>,
+}
+
 struct Record {
     line: usize,
     position: Point2<f32>,
@@ -165,7 +170,7 @@ pub fn parse_graph(file: &str, bytes: &[u8]) -> Result<Map, ParseError> {
     build(file, records)
 }
 
-fn read_records(file: &str, text: &str, with_offsets: bool) -> Result<Vec<Record>, ParseError> {
+fn read_records(file: &str, text: &str, with_offsets: bool) -> Result<Records, ParseError> {
     let mut t = Tokens::new(file, text);
     let (count, count_line) = t.integer("the node count")?;
     if count == 0 || count > MAX_NODES as u64 {
@@ -230,10 +235,15 @@ fn read_records(file: &str, text: &str, with_offsets: bool) -> Result<Vec<Record
         let token = extra.text.chars().take(40).collect();
         return Err(t.error(extra.line, ParseErrorKind::TrailingData { token }));
     }
-    Ok(records)
+    Ok(Records {
+        resolution,
+        nodes: records,
+    })
 }
 
-fn build(file: &str, records: Vec<Record>) -> Result<Map, ParseError> {
+fn build(file: &str, records: Records) -> Result<Map, ParseError> {
+    let resolution = records.resolution as f32;
+    let records = records.nodes;
     let n = records.len();
     let err = |line: usize, e: StructureError| ParseError {
         file: file.to_string(),
@@ -298,17 +308,31 @@ fn build(file: &str, records: Vec<Record>) -> Result<Map, ParseError> {
         .file_stem()
         .and_then(|s| s.to_str())
         .unwrap_or(file);
-    Map::new(name, positions, &neighbours).map_err(|e| err(1, e))
+    Map::new(name, positions, &neighbours)
+        .map(|m| m.with_resolution(resolution))
+        .map_err(|e| err(1, e))
 }
 
 /// Writes `map` in the `.graph` format, readable by this reader and by the
 /// stricter line-based Python reader of the reference (integer pixels, one
-/// token per line). Positions are written at 1 cm per pixel, so they are
-/// quantised to 1 cm; costs are the Euclidean lengths in pixels.
+/// token per line), at the map's own resolution: a loaded map comes back
+/// exactly, a generated one quantised to its resolution (1 cm by default).
+/// Costs are the Euclidean lengths in pixels.
 pub fn to_graph_format(map: &Map) -> String {
     use std::fmt::Write;
-    const RES: f32 = 0.01;
-    let px = |v: f32| (v / RES).round() as i64;
+    let res = map.resolution_m_per_px();
+    let px = |v: f32| (v / res).round() as i64;
+    // Pixel coordinates are integers unless an offset made them fractional
+    // (ctcv); then they are written with three decimals, which this reader
+    // takes and the strict Python one does not.
+    let coord = |v: f32| {
+        let p = f64::from(v) / f64::from(res);
+        if (p - p.round()).abs() < 1e-3 {
+            format!("{}", p.round() as i64)
+        } else {
+            format!("{p:.3}")
+        }
+    };
     let max_x = map
         .positions()
         .iter()
@@ -326,21 +350,27 @@ pub fn to_graph_format(map: &Map) -> String {
     let mut s = String::new();
     let _ = writeln!(
         s,
-        "{}\n{}\n{}\n{RES}\n0\n0",
+        "{}\n{}\n{}\n{res}\n0\n0",
         map.node_count(),
         max_x + 1,
         max_y + 1
     );
     for u in 0..map.node_count() as NodeId {
         let p = map.position(u);
-        let _ = writeln!(s, "\n{u}\n{}\n{}\n{}", px(p.x), px(p.y), map.degree(u));
+        let _ = writeln!(
+            s,
+            "\n{u}\n{}\n{}\n{}",
+            coord(p.x),
+            coord(p.y),
+            map.degree(u)
+        );
         for (&v, &len) in map.neighbours(u).iter().zip(map.neighbour_lengths(u)) {
             let d = map.position(v) - p;
             let _ = writeln!(
                 s,
                 "{v}\n{}\n{}",
                 compass(d.x, d.y),
-                (len / RES).round() as i64
+                (len / res).round() as i64
             );
         }
     }

@@ -70,7 +70,11 @@ pub struct Map {
     adjacency: Vec<NodeId>,
     edge_lengths: Vec<f32>,
     paths: paths::AllPairs,
+    resolution_m_per_px: f32,
 }
+
+/// Resolution given to maps that do not come from a file (1 cm per pixel).
+pub const DEFAULT_RESOLUTION_M_PER_PX: f32 = 0.01;
 
 impl Map {
     /// Builds a map from positions (metres) and, per node, its neighbours in
@@ -101,7 +105,22 @@ impl Map {
             adjacency,
             edge_lengths,
             paths,
+            resolution_m_per_px: DEFAULT_RESOLUTION_M_PER_PX,
         })
+    }
+
+    /// The same map with another pixel resolution (metadata only: positions
+    /// stay in metres).
+    pub fn with_resolution(mut self, resolution_m_per_px: f32) -> Map {
+        self.resolution_m_per_px = resolution_m_per_px;
+        self
+    }
+
+    /// Metres per pixel of the file the map came from. Only parameters that
+    /// the reference defines in pixels (GBS's gain scale, DTA's distance
+    /// weight) need it; everything else is in metres.
+    pub fn resolution_m_per_px(&self) -> f32 {
+        self.resolution_m_per_px
     }
 
     /// The map's name (file stem for loaded maps).

@@ -54,3 +54,47 @@ impl Strategy for Cyclic {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::belief::Belief;
+    use crate::map::Map;
+    use crate::strategy::{Blind, Context};
+    use nalgebra::Point2;
+
+    #[test]
+    fn follows_the_walk_in_its_direction() {
+        // A path 0 – 1 – 2: the closed walk is 0, 1, 2, 1.
+        let pos = vec![
+            Point2::new(0.0, 0.0),
+            Point2::new(1.0, 0.0),
+            Point2::new(2.0, 0.0),
+        ];
+        let m = Map::new("p", pos, &[vec![1], vec![0, 2], vec![1]]).unwrap();
+        let tour = Arc::new(Tour::solve(&m, 4, 1));
+        assert_eq!(tour.walk(), &[0, 1, 2, 1]);
+        let b = Belief::new(3);
+        let mut decide = |s: &mut Cyclic, node, previous| {
+            s.decide(&Context {
+                map: &m,
+                now: 0.0,
+                agent: 0,
+                node,
+                previous,
+                belief: &b,
+                perception: &Blind,
+            })
+        };
+        let mut s = Cyclic::new(tour.clone());
+        assert_eq!(decide(&mut s, 1, Some(0)), 2, "at 1 coming from 0");
+        assert_eq!(decide(&mut s, 2, Some(1)), 1);
+        assert_eq!(decide(&mut s, 1, Some(2)), 0, "at 1 coming back from 2");
+        let mut fresh = Cyclic::new(tour);
+        assert_eq!(
+            decide(&mut fresh, 1, Some(2)),
+            0,
+            "located by where it came from"
+        );
+    }
+}

@@ -12,8 +12,13 @@
 //! Randomness (ties, random moves) comes from a seeded generator inside each
 //! strategy, so a run is reproducible from its seed.
 
+mod ahpa;
+mod cbls;
 mod cr;
 mod cyclic;
+mod dtag;
+mod dtap;
+mod gbs;
 mod hcr;
 mod hpcc;
 mod random;
@@ -29,8 +34,13 @@ use crate::belief::Belief;
 use crate::map::Map;
 use crate::tour::Tour;
 
+pub use ahpa::Ahpa;
+pub use cbls::ConcurrentBayesianLearning;
 pub use cr::ConscientiousReactive;
 pub use cyclic::Cyclic;
+pub use dtag::DtaGreedy;
+pub use dtap::DtaAuction;
+pub use gbs::{Gbs, GbsParams};
 pub use hcr::HeuristicConscientiousReactive;
 pub use hpcc::HeuristicPathfinderCognitive;
 pub use random::RandomWalk;
@@ -69,14 +79,40 @@ pub struct Context<'a> {
     pub perception: &'a dyn Perception,
 }
 
+/// What a strategy may use when a message arrives or the radio falls quiet.
+pub struct MessageContext<'a> {
+    pub map: &'a Map,
+    /// Fleet time, seconds.
+    pub now: f64,
+    pub agent: AgentId,
+    /// The belief, with the message's visit reports already folded in.
+    pub belief: &'a Belief,
+}
+
 /// A decision rule.
+///
+/// Messages: after [`decide`](Strategy::decide) and after every
+/// [`on_message`](Strategy::on_message) the owner drains
+/// [`poll_outbox`](Strategy::poll_outbox) and broadcasts what it yields
+/// through the (lossy) link. Once no more messages are in flight, the robot
+/// that decided gets [`on_settled`](Strategy::on_settled), where a rule that
+/// waits for replies (DTAP's auctions) concludes a round. In the simulated
+/// world messages arrive without delay, so "in flight" is well defined.
 pub trait Strategy: Send {
     /// Short name, as on the command line.
     fn name(&self) -> &'static str;
     /// The goal node after reaching `ctx.node`.
     fn decide(&mut self, ctx: &Context) -> NodeId;
-    /// A message from a peer (already delivered by the lossy link).
-    fn on_message(&mut self, _now: f64, _from: AgentId, _body: &Body) {}
+    /// A message from fleet member `from` (or [`proto::MONITOR_ID`]),
+    /// delivered by the link. Returns `false` when the message refers to a
+    /// node or agent this strategy does not know, so it was ignored (the
+    /// owner counts those).
+    fn on_message(&mut self, _ctx: &MessageContext, _from: AgentId, _body: &Body) -> bool {
+        true
+    }
+    /// No more messages are in flight after this robot's decision or its
+    /// last `on_settled` round.
+    fn on_settled(&mut self, _ctx: &MessageContext) {}
     /// The next message this strategy wants to send, if any.
     fn poll_outbox(&mut self) -> Option<Body> {
         None
@@ -91,15 +127,27 @@ pub enum StrategyKind {
     Hcr,
     Hpcc,
     Cyclic,
+    Gbs,
+    Sebs,
+    Cbls,
+    Dtag,
+    Dtap,
+    Ahpa,
 }
 
 impl StrategyKind {
-    pub const ALL: [StrategyKind; 5] = [
+    pub const ALL: [StrategyKind; 11] = [
         StrategyKind::Random,
         StrategyKind::Cr,
         StrategyKind::Hcr,
         StrategyKind::Hpcc,
         StrategyKind::Cyclic,
+        StrategyKind::Gbs,
+        StrategyKind::Sebs,
+        StrategyKind::Cbls,
+        StrategyKind::Dtag,
+        StrategyKind::Dtap,
+        StrategyKind::Ahpa,
     ];
 
     pub fn name(self) -> &'static str {
@@ -109,7 +157,26 @@ impl StrategyKind {
             StrategyKind::Hcr => "hcr",
             StrategyKind::Hpcc => "hpcc",
             StrategyKind::Cyclic => "cyclic",
+            StrategyKind::Gbs => "gbs",
+            StrategyKind::Sebs => "sebs",
+            StrategyKind::Cbls => "cbls",
+            StrategyKind::Dtag => "dtag",
+            StrategyKind::Dtap => "dtap",
+            StrategyKind::Ahpa => "ahpa",
         }
+    }
+
+    /// Whether the rule talks to its peers (and so suffers from message loss).
+    pub fn communicates(self) -> bool {
+        matches!(
+            self,
+            StrategyKind::Gbs
+                | StrategyKind::Sebs
+                | StrategyKind::Cbls
+                | StrategyKind::Dtag
+                | StrategyKind::Dtap
+                | StrategyKind::Ahpa
+        )
     }
 
     /// Parses a command-line name.
@@ -129,38 +196,62 @@ impl std::fmt::Display for StrategyKind {
 
 /// A strategy name that is not one of [`StrategyKind::ALL`].
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
-#[error("unknown strategy {0:?}: choose one of random, cr, hcr, hpcc, cyclic")]
+#[error("unknown strategy {0:?}: choose one of {names}", names = StrategyKind::ALL.map(StrategyKind::name).join(", "))]
 pub struct UnknownStrategy(pub String);
 
-/// What the robots of one fleet share before they start: things every agent
-/// would compute identically from the map (so computing them once is only an
-/// optimisation, not coordination).
+/// What the robots of one fleet know before they start: the fleet's start
+/// nodes (the deployment's initial poses, as patrolling_sim gives every agent)
+/// and what every agent would compute identically from the map (the tour;
+/// computing it once is only an optimisation, not coordination).
 #[derive(Clone, Debug)]
 pub struct FleetPlan {
     pub tour: Arc<Tour>,
+    /// Start node of every robot, by agent id.
+    pub origins: Vec<NodeId>,
 }
 
 impl FleetPlan {
-    pub fn new(map: &Map) -> FleetPlan {
+    /// Solves the fleet's tour for `map`; `origins` are the robots' start nodes.
+    pub fn new(map: &Map, origins: Vec<NodeId>) -> FleetPlan {
+        let tour = Tour::solve(
+            map,
+            crate::tour::DEFAULT_RESTARTS,
+            crate::tour::FLEET_TOUR_SEED,
+        );
         FleetPlan {
-            tour: Arc::new(Tour::solve(
-                map,
-                crate::tour::DEFAULT_RESTARTS,
-                crate::tour::FLEET_TOUR_SEED,
-            )),
+            tour: Arc::new(tour),
+            origins,
         }
+    }
+
+    /// Number of robots in the fleet at the start.
+    pub fn fleet_size(&self) -> usize {
+        self.origins.len()
     }
 }
 
-/// Builds one robot's strategy. `seed` drives its tie-breaking.
-pub fn build(kind: StrategyKind, map: &Map, plan: &FleetPlan, seed: u64) -> Box<dyn Strategy> {
+/// Builds the strategy of robot `agent`. `seed` drives its tie-breaking.
+pub fn build(
+    kind: StrategyKind,
+    map: &Map,
+    plan: &FleetPlan,
+    agent: AgentId,
+    seed: u64,
+) -> Box<dyn Strategy> {
     let rng = ChaCha8Rng::seed_from_u64(seed);
+    let n = plan.fleet_size();
     match kind {
         StrategyKind::Random => Box::new(RandomWalk::new(rng)),
         StrategyKind::Cr => Box::new(ConscientiousReactive::new(rng)),
         StrategyKind::Hcr => Box::new(HeuristicConscientiousReactive::new(rng)),
         StrategyKind::Hpcc => Box::new(HeuristicPathfinderCognitive::new(map, rng)),
         StrategyKind::Cyclic => Box::new(Cyclic::new(plan.tour.clone())),
+        StrategyKind::Gbs => Box::new(Gbs::gbs(map, GbsParams::default(), rng)),
+        StrategyKind::Sebs => Box::new(Gbs::sebs(map, GbsParams::default(), n, rng)),
+        StrategyKind::Cbls => Box::new(ConcurrentBayesianLearning::new(map, n, rng)),
+        StrategyKind::Dtag => Box::new(DtaGreedy::new(map, plan, agent)),
+        StrategyKind::Dtap => Box::new(DtaAuction::new(map, plan, agent)),
+        StrategyKind::Ahpa => Box::new(Ahpa::new(map, plan, agent)),
     }
 }
 

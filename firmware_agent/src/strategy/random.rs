@@ -29,3 +29,28 @@ impl Strategy for RandomWalk {
         n[self.rng.random_range(0..n.len())]
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::belief::Belief;
+    use crate::map::shipped;
+    use crate::strategy::test_util::decide_at;
+    use rand::SeedableRng;
+
+    #[test]
+    fn picks_every_neighbour_uniformly() {
+        let m = shipped("cumberland").unwrap();
+        let b = Belief::new(m.node_count());
+        let mut s = RandomWalk::new(ChaCha8Rng::seed_from_u64(3));
+        let mut counts = [0u32; 3];
+        for _ in 0..3000 {
+            let next = decide_at(&mut s, &m, &b, 2, 0.0);
+            counts[m.neighbours(2).iter().position(|&u| u == next).unwrap()] += 1;
+        }
+        assert!(
+            counts.iter().all(|&c| (900..1100).contains(&c)),
+            "{counts:?}"
+        );
+    }
+}
