@@ -3,10 +3,12 @@
 //! - [`map`]: the patrol graph, its file format and shortest paths;
 //! - [`tour`]: the shortest closed walk through every node (for `cyclic`);
 //! - [`belief`]: what one agent believes about node idleness;
+//! - [`observation`]: the learned policy's input contract;
 //! - [`strategy`]: the decision rules, one trait for all.
 
 pub mod belief;
 pub mod map;
+pub mod observation;
 pub mod strategy;
 pub mod tour;
 

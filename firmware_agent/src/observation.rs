@@ -1,0 +1,452 @@
+//! The model's input contract: from the map, one agent's belief and what it
+//! knows of its peers, the graph tensors MAGEC's actor consumes.
+//!
+//! One implementation serves training and the onboard agent, and it writes
+//! into buffers allocated once ([`Observation::new`]), so a decision on the
+//! robot allocates nothing. The layout follows the reference (`magec_reference.md`
+//! §1.4), with the changes §7 invites, each chosen for a reason:
+//!
+//! - **Graph:** every map node (rows `0..N`, by node id), then one *agent
+//!   node* for the ego (always) and for each peer it knows of. An agent at a
+//!   node `u` is joined to `u` (length 0) and to every map neighbour of `u`
+//!   (their edge lengths); an agent on the edge `u–v` is joined to `u` and `v`
+//!   (its distances to them). Every undirected edge appears in both
+//!   directions.
+//! - **Node features** `[idleness, degree, observable, agent, unobservable]`:
+//!   idleness is the belief's, min–max normalised over the map nodes (all 1
+//!   when equal; 0 on agent nodes); degree is the out-degree (agent edges
+//!   included) divided by [`MAX_DEGREE`] — the reference fed the raw count,
+//!   which grows without bound near crowds; the node type is one-hot instead
+//!   of an index into a learned embedding (the same function, and one op
+//!   fewer for the onboard runtime).
+//! - **Edge features** `[length, neighbour index]`: length min–max
+//!   normalised over all edges (the minimum is the 0 of an agent's own node,
+//!   so effectively length / longest); the neighbour index is the target's
+//!   position among the source's map neighbours (the action index), −1 when
+//!   the target is an agent node.
+//! - **Action rows:** the rows of the neighbours of the ego's node in
+//!   neighbour order — action `a` goes to `map.neighbours(node)[a]` — and a
+//!   mask over the [`MAX_DEGREE`] action slots.
+//!
+//! An exported model records [`OBSERVATION_VERSION`]; the runtime refuses a
+//! model built for another version.
+
+use nalgebra::Point2;
+use proto::{AgentId, NodeId};
+
+use crate::belief::Belief;
+use crate::map::{MAX_DEGREE, Map};
+
+/// Version of this contract. Bump it whenever a feature, its order or its
+/// normalisation changes.
+pub const OBSERVATION_VERSION: u32 = 1;
+/// Features per node.
+pub const NODE_FEATURES: usize = 5;
+/// Features per directed edge.
+pub const EDGE_FEATURES: usize = 2;
+
+/// Node type one-hot positions within the node features.
+const OBSERVABLE: usize = 2;
+const AGENT: usize = 3;
+const UNOBSERVABLE: usize = 4;
+
+/// Buffer sizes. The defaults hold maps of 256 nodes with 32 agents.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ObservationLimits {
+    pub max_map_nodes: usize,
+    pub max_agents: usize,
+}
+
+impl Default for ObservationLimits {
+    fn default() -> Self {
+        ObservationLimits {
+            max_map_nodes: 256,
+            max_agents: 32,
+        }
+    }
+}
+
+impl ObservationLimits {
+    pub fn max_nodes(&self) -> usize {
+        self.max_map_nodes + self.max_agents
+    }
+    /// Directed edges: the map's (at most degree 15 per node), plus per agent
+    /// node up to 1 + 15 edges, each both ways.
+    pub fn max_edges(&self) -> usize {
+        self.max_map_nodes * MAX_DEGREE + 2 * self.max_agents * (1 + MAX_DEGREE)
+    }
+}
+
+/// Where an agent is on the graph.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Location {
+    AtNode(NodeId),
+    /// On the edge between `from` and `to`, at `position`.
+    OnEdge {
+        from: NodeId,
+        to: NodeId,
+        position: Point2<f32>,
+    },
+}
+
+/// A peer the ego knows of (seen within its radius, or reported by radio).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct KnownAgent {
+    pub id: AgentId,
+    pub location: Location,
+}
+
+/// Why an observation could not be built.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum ObservationError {
+    #[error("the map has {nodes} nodes; this observation holds at most {max}")]
+    MapTooLarge { nodes: usize, max: usize },
+    #[error("{agents} agents known; this observation holds at most {max}")]
+    TooManyAgents { agents: usize, max: usize },
+    #[error("node {node} is not on the map")]
+    UnknownNode { node: NodeId },
+    #[error("the belief covers {belief} nodes, the map {map}")]
+    BeliefMismatch { belief: usize, map: usize },
+}
+
+/// The actor's input, in preallocated buffers. Only the first `nodes` rows
+/// and `edges` edges are meaningful.
+#[derive(Clone, Debug)]
+pub struct Observation {
+    limits: ObservationLimits,
+    pub nodes: usize,
+    pub edges: usize,
+    /// `nodes × NODE_FEATURES`, row-major.
+    pub node_features: Vec<f32>,
+    /// Source and target row of each directed edge.
+    pub edge_source: Vec<i64>,
+    pub edge_target: Vec<i64>,
+    /// `edges × EDGE_FEATURES`, row-major.
+    pub edge_features: Vec<f32>,
+    /// Rows of the ego node's neighbours in action order; unused slots 0.
+    pub action_rows: [i64; MAX_DEGREE],
+    /// Which action slots exist.
+    pub action_mask: [bool; MAX_DEGREE],
+    /// Row of the ego's agent node.
+    pub ego_row: usize,
+    /// Raw (unnormalised) edge lengths, kept for the normalisation pass.
+    lengths: Vec<f32>,
+}
+
+impl Observation {
+    /// Allocates the buffers once.
+    pub fn new(limits: ObservationLimits) -> Observation {
+        let (n, e) = (limits.max_nodes(), limits.max_edges());
+        Observation {
+            limits,
+            nodes: 0,
+            edges: 0,
+            node_features: vec![0.0; n * NODE_FEATURES],
+            edge_source: vec![0; e],
+            edge_target: vec![0; e],
+            edge_features: vec![0.0; e * EDGE_FEATURES],
+            action_rows: [0; MAX_DEGREE],
+            action_mask: [false; MAX_DEGREE],
+            ego_row: 0,
+            lengths: vec![0.0; e],
+        }
+    }
+
+    pub fn limits(&self) -> ObservationLimits {
+        self.limits
+    }
+
+    /// Node features of row `r`.
+    pub fn node(&self, r: usize) -> &[f32] {
+        &self.node_features[r * NODE_FEATURES..(r + 1) * NODE_FEATURES]
+    }
+
+    /// Number of valid actions.
+    pub fn action_count(&self) -> usize {
+        self.action_mask.iter().filter(|&&m| m).count()
+    }
+
+    /// Fills the buffers for an ego standing at `node` at time `now`.
+    /// `observable[u]` says whether map node `u` is currently observed (within
+    /// the ego's radius, or a reporting peer's). `peers` must not contain the
+    /// ego. Allocates nothing.
+    pub fn build(
+        &mut self,
+        map: &Map,
+        belief: &Belief,
+        now: f64,
+        node: NodeId,
+        observable: &[bool],
+        peers: &[KnownAgent],
+    ) -> Result<(), ObservationError> {
+        let n = map.node_count();
+        if n > self.limits.max_map_nodes {
+            return Err(ObservationError::MapTooLarge {
+                nodes: n,
+                max: self.limits.max_map_nodes,
+            });
+        }
+        if 1 + peers.len() > self.limits.max_agents {
+            return Err(ObservationError::TooManyAgents {
+                agents: 1 + peers.len(),
+                max: self.limits.max_agents,
+            });
+        }
+        if belief.len() != n {
+            return Err(ObservationError::BeliefMismatch {
+                belief: belief.len(),
+                map: n,
+            });
+        }
+        let check = |u: NodeId| {
+            if (u as usize) < n {
+                Ok(())
+            } else {
+                Err(ObservationError::UnknownNode { node: u })
+            }
+        };
+        check(node)?;
+        for p in peers {
+            match p.location {
+                Location::AtNode(u) => check(u)?,
+                Location::OnEdge { from, to, .. } => {
+                    check(from)?;
+                    check(to)?;
+                }
+            }
+        }
+
+        self.nodes = n + 1 + peers.len();
+        self.edges = 0;
+        self.node_features[..self.nodes * NODE_FEATURES].fill(0.0);
+
+        // Map edges, both directions, in neighbour order.
+        for u in 0..n as NodeId {
+            for (i, (&v, &len)) in map
+                .neighbours(u)
+                .iter()
+                .zip(map.neighbour_lengths(u))
+                .enumerate()
+            {
+                self.push_edge(u as usize, v as usize, len, i as f32);
+            }
+        }
+        // Agent nodes: the ego first, then the peers.
+        let ego = Location::AtNode(node);
+        for (k, loc) in std::iter::once(ego)
+            .chain(peers.iter().map(|p| p.location))
+            .enumerate()
+        {
+            let row = n + k;
+            let mut attach = |s: &mut Self, target: NodeId, len: f32, index: usize| {
+                s.push_edge(row, target as usize, len, index as f32);
+                s.push_edge(target as usize, row, len, -1.0);
+            };
+            match loc {
+                Location::AtNode(u) => {
+                    attach(self, u, 0.0, 0);
+                    for (i, (&v, &len)) in map
+                        .neighbours(u)
+                        .iter()
+                        .zip(map.neighbour_lengths(u))
+                        .enumerate()
+                    {
+                        attach(self, v, len, i + 1);
+                    }
+                }
+                Location::OnEdge { from, to, position } => {
+                    attach(self, from, (map.position(from) - position).norm(), 0);
+                    attach(self, to, (map.position(to) - position).norm(), 1);
+                }
+            }
+            self.node_features[row * NODE_FEATURES + AGENT] = 1.0;
+        }
+        self.ego_row = n;
+
+        // Edge lengths: min–max over all edges.
+        let lengths = &self.lengths[..self.edges];
+        let (lo, hi) = lengths
+            .iter()
+            .fold((f32::INFINITY, 0.0f32), |(lo, hi), &l| {
+                (lo.min(l), hi.max(l))
+            });
+        let span = (hi - lo).max(f32::EPSILON);
+        for (e, &l) in lengths.iter().enumerate() {
+            self.edge_features[e * EDGE_FEATURES] = (l - lo) / span;
+        }
+
+        // Map node features: idleness (min–max over the map), degree, type.
+        let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+        for u in 0..n as NodeId {
+            let i = belief.idleness(u, now);
+            lo = lo.min(i);
+            hi = hi.max(i);
+        }
+        for u in 0..n {
+            let f = &mut self.node_features[u * NODE_FEATURES..(u + 1) * NODE_FEATURES];
+            let i = belief.idleness(u as NodeId, now);
+            f[0] = if hi > lo {
+                ((i - lo) / (hi - lo)) as f32
+            } else {
+                1.0
+            };
+            let ty = if observable.get(u).copied().unwrap_or(false) {
+                OBSERVABLE
+            } else {
+                UNOBSERVABLE
+            };
+            f[ty] = 1.0;
+        }
+        // Degree = out-degree, counted from the edge list.
+        for e in 0..self.edges {
+            let s = self.edge_source[e] as usize;
+            self.node_features[s * NODE_FEATURES + 1] += 1.0;
+        }
+        for r in 0..self.nodes {
+            self.node_features[r * NODE_FEATURES + 1] /= MAX_DEGREE as f32;
+        }
+
+        // Actions: the ego node's map neighbours in order.
+        self.action_rows = [0; MAX_DEGREE];
+        self.action_mask = [false; MAX_DEGREE];
+        for (a, &v) in map.neighbours(node).iter().enumerate() {
+            self.action_rows[a] = v as i64;
+            self.action_mask[a] = true;
+        }
+        Ok(())
+    }
+
+    fn push_edge(&mut self, source: usize, target: usize, length: f32, index: f32) {
+        let e = self.edges;
+        self.edge_source[e] = source as i64;
+        self.edge_target[e] = target as i64;
+        self.edge_features[e * EDGE_FEATURES + 1] = index;
+        self.lengths[e] = length;
+        self.edges += 1;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// 0 — 1 — 2 in a row, 2 m then 4 m.
+    fn line() -> Map {
+        let pos = vec![
+            Point2::new(0.0, 0.0),
+            Point2::new(2.0, 0.0),
+            Point2::new(6.0, 0.0),
+        ];
+        Map::new("line", pos, &[vec![1], vec![0, 2], vec![1]]).unwrap()
+    }
+
+    #[test]
+    fn matches_a_hand_built_graph() {
+        let m = line();
+        let mut b = Belief::new(3);
+        b.record_visit(0, 10.0);
+        b.record_visit(1, 8.0);
+        b.record_visit(2, 4.0);
+        let peer = KnownAgent {
+            id: 1,
+            location: Location::OnEdge {
+                from: 1,
+                to: 2,
+                position: Point2::new(3.0, 0.0),
+            },
+        };
+        let mut o = Observation::new(ObservationLimits::default());
+        o.build(&m, &b, 10.0, 1, &[true, true, false], &[peer])
+            .unwrap();
+        // Rows: 0, 1, 2 (map), 3 (ego at node 1), 4 (peer on 1–2).
+        assert_eq!((o.nodes, o.ego_row), (5, 3));
+        // Directed edges: map 0→1, 1→0, 1→2, 2→1; ego 3↔1, 3↔0, 3↔2; peer 4↔1, 4↔2.
+        let pairs: Vec<(i64, i64)> = (0..o.edges)
+            .map(|e| (o.edge_source[e], o.edge_target[e]))
+            .collect();
+        assert_eq!(
+            pairs,
+            vec![
+                (0, 1),
+                (1, 0),
+                (1, 2),
+                (2, 1),
+                (3, 1),
+                (1, 3),
+                (3, 0),
+                (0, 3),
+                (3, 2),
+                (2, 3),
+                (4, 1),
+                (1, 4),
+                (4, 2),
+                (2, 4)
+            ]
+        );
+        // Lengths: 2, 2, 4, 4, then ego 0, 0, 2, 2, 4, 4, peer 1, 1, 3, 3; longest 4.
+        let len: Vec<f32> = (0..o.edges).map(|e| o.edge_features[2 * e]).collect();
+        assert_eq!(
+            len,
+            vec![
+                0.5, 0.5, 1.0, 1.0, 0.0, 0.0, 0.5, 0.5, 1.0, 1.0, 0.25, 0.25, 0.75, 0.75
+            ]
+        );
+        // Neighbour index: map edges by position; into an agent node −1; the
+        // ego's own node is its slot 0 and node 1's neighbours follow.
+        let idx: Vec<f32> = (0..o.edges).map(|e| o.edge_features[2 * e + 1]).collect();
+        assert_eq!(
+            idx,
+            vec![
+                0.0, 0.0, 1.0, 0.0, 0.0, -1.0, 1.0, -1.0, 2.0, -1.0, 0.0, -1.0, 1.0, -1.0
+            ]
+        );
+        // Idleness at t = 10: 0, 2, 6 → min–max 0, 1/3, 1.
+        let degree = |d: f32| d / MAX_DEGREE as f32;
+        assert_eq!(o.node(0), &[0.0, degree(2.0), 1.0, 0.0, 0.0]);
+        assert_eq!(o.node(1), &[1.0 / 3.0, degree(4.0), 1.0, 0.0, 0.0]);
+        assert_eq!(o.node(2), &[1.0, degree(3.0), 0.0, 0.0, 1.0]);
+        assert_eq!(o.node(3), &[0.0, degree(3.0), 0.0, 1.0, 0.0]);
+        assert_eq!(o.node(4), &[0.0, degree(2.0), 0.0, 1.0, 0.0]);
+        // Actions from node 1: to 0, then to 2.
+        assert_eq!(&o.action_rows[..3], &[0, 2, 0]);
+        assert_eq!(o.action_count(), 2);
+    }
+
+    #[test]
+    fn equal_idleness_is_all_ones_and_bad_input_is_refused() {
+        let m = line();
+        let b = Belief::new(3);
+        let mut o = Observation::new(ObservationLimits::default());
+        o.build(&m, &b, 5.0, 0, &[false; 3], &[]).unwrap();
+        assert!((0..3).all(|u| o.node(u)[0] == 1.0));
+        assert_eq!(
+            o.build(&m, &b, 5.0, 9, &[false; 3], &[]),
+            Err(ObservationError::UnknownNode { node: 9 })
+        );
+        let small = ObservationLimits {
+            max_map_nodes: 2,
+            max_agents: 1,
+        };
+        let mut o = Observation::new(small);
+        assert!(matches!(
+            o.build(&m, &b, 5.0, 0, &[false; 3], &[]),
+            Err(ObservationError::MapTooLarge { .. })
+        ));
+    }
+
+    #[test]
+    fn fits_the_largest_shipped_map_with_many_agents() {
+        let m = crate::map::shipped("cumberland").unwrap();
+        let b = Belief::new(m.node_count());
+        let peers: Vec<KnownAgent> = (1..32)
+            .map(|i| KnownAgent {
+                id: i,
+                location: Location::AtNode(i % 40),
+            })
+            .collect();
+        let mut o = Observation::new(ObservationLimits::default());
+        o.build(&m, &b, 1.0, 2, &[true; 40], &peers).unwrap();
+        assert_eq!(o.nodes, 40 + 32);
+        assert_eq!(o.action_count(), 3);
+    }
+}
