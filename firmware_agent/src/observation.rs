@@ -238,7 +238,7 @@ impl Observation {
             .enumerate()
         {
             let row = n + k;
-            let mut attach = |s: &mut Self, target: NodeId, len: f32, index: usize| {
+            let attach = |s: &mut Self, target: NodeId, len: f32, index: usize| {
                 s.push_edge(row, target as usize, len, index as f32);
                 s.push_edge(target as usize, row, len, -1.0);
             };

@@ -23,7 +23,11 @@ fn bench(c: &mut Criterion) {
         attrition_s: vec![300.0, 1100.0],
         ..Default::default()
     };
-    let mut cases = vec![("cr_no_faults".to_string(), StrategyKind::Cr, WorldConfig::default())];
+    let mut cases = vec![(
+        "cr_no_faults".to_string(),
+        StrategyKind::Cr,
+        WorldConfig::default(),
+    )];
     for k in StrategyKind::ALL {
         cases.push((format!("{k}_headline_faults"), k, faults.clone()));
     }

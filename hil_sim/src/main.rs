@@ -40,7 +40,7 @@ struct RunArgs {
     /// Number of robots.
     #[arg(long, default_value_t = 6)]
     agents: usize,
-    /// Decision rule: random, cr, hcr, hpcc, cyclic.
+    /// Decision rule: random, cr, hcr, hpcc, cyclic, gbs, sebs, cbls, dtag, dtap, ahpa.
     #[arg(long, default_value = "cyclic", value_parser = parse_strategy)]
     strategy: StrategyKind,
     /// Simulated duration, seconds.

@@ -165,6 +165,16 @@ impl IdlenessTracker {
         }
     }
 
+    /// Idleness of `node` now.
+    pub fn idleness(&self, node: usize) -> f64 {
+        self.t - self.last_visit[node]
+    }
+
+    /// Mean idleness over all nodes now.
+    pub fn mean_idleness(&self) -> f64 {
+        self.sum / self.n
+    }
+
     /// Ground-truth last-visit time of `node`.
     pub fn last_visit(&self, node: usize) -> f64 {
         self.last_visit[node]

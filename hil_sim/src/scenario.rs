@@ -213,7 +213,11 @@ impl Scenario {
         let mut starts = Vec::with_capacity(self.agents);
         while starts.len() < self.agents {
             let take = (self.agents - starts.len()).min(nodes);
-            starts.extend(sample(&mut rng, nodes, take).into_iter().map(|u| Start::AtNode(u as NodeId)));
+            starts.extend(
+                sample(&mut rng, nodes, take)
+                    .into_iter()
+                    .map(|u| Start::AtNode(u as NodeId)),
+            );
         }
         starts
     }

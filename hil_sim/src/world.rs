@@ -27,6 +27,34 @@ use serde::Serialize;
 use crate::faults::{Links, LossModel, Victim};
 use crate::metrics::{IdlenessSummary, IdlenessTracker, Sample};
 
+/// Who decides for a robot.
+pub enum Brain {
+    /// A strategy, run by the world itself.
+    Strategy(Box<dyn Strategy>),
+    /// The caller: [`World::advance`] stops and returns the robot whenever it
+    /// needs a decision, and [`World::resolve`] gives it (a learner in
+    /// training, or any controller outside the world).
+    External,
+}
+
+impl From<Box<dyn Strategy>> for Brain {
+    fn from(s: Box<dyn Strategy>) -> Brain {
+        Brain::Strategy(s)
+    }
+}
+
+/// What a robot found on its latest arrival, before its visit reset the
+/// node: the quantities MAGEC's reward is made of.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Arrival {
+    pub node: NodeId,
+    /// Idleness of `node` just before the visit, seconds.
+    pub idleness_s: f64,
+    /// Mean idleness over all nodes just before the visit, seconds.
+    pub mean_idleness_s: f64,
+    pub t_s: f64,
+}
+
 /// Where a robot begins.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Start {
@@ -197,8 +225,12 @@ fn monitor_link(robots: usize) -> usize {
 pub struct World<'m> {
     map: &'m Map,
     cfg: WorldConfig,
-    strategies: Vec<Box<dyn Strategy>>,
+    /// `None` for robots with an external brain.
+    strategies: Vec<Option<Box<dyn Strategy>>>,
     beliefs: Vec<Belief>,
+    arrivals: Vec<Arrival>,
+    /// External robots waiting for a decision, in the order they arrived.
+    pending: VecDeque<usize>,
     motions: Vec<Motion>,
     events: BinaryHeap<Event>,
     attrition: Vec<f64>,
@@ -223,11 +255,12 @@ pub struct World<'m> {
 }
 
 impl<'m> World<'m> {
-    /// A world with one robot per `(start, strategy)`.
-    pub fn new(
+    /// A world with one robot per `(start, brain)` (a boxed strategy, or
+    /// [`Brain::External`]).
+    pub fn new<B: Into<Brain>>(
         map: &'m Map,
         cfg: WorldConfig,
-        robots: Vec<(Start, Box<dyn Strategy>)>,
+        robots: Vec<(Start, B)>,
     ) -> World<'m> {
         let n = robots.len();
         let mut attrition = cfg.attrition_s.clone();
@@ -245,6 +278,8 @@ impl<'m> World<'m> {
             cfg,
             strategies: Vec::with_capacity(n),
             beliefs: Vec::with_capacity(n),
+            arrivals: Vec::with_capacity(n),
+            pending: VecDeque::with_capacity(n),
             motions: Vec::with_capacity(n),
             events: BinaryHeap::with_capacity(n + 1),
             attrition,
@@ -261,9 +296,22 @@ impl<'m> World<'m> {
             t: 0.0,
         };
         let mut at_nodes = Vec::new();
-        for (i, (start, strategy)) in robots.into_iter().enumerate() {
-            world.strategies.push(strategy);
+        for (i, (start, brain)) in robots.into_iter().enumerate() {
+            world.strategies.push(match brain.into() {
+                Brain::Strategy(s) => Some(s),
+                Brain::External => None,
+            });
             world.beliefs.push(Belief::new(map.node_count()));
+            let node = match start {
+                Start::AtNode(u) => u,
+                Start::OnEdge { to, .. } => to,
+            };
+            world.arrivals.push(Arrival {
+                node,
+                idleness_s: 0.0,
+                mean_idleness_s: 0.0,
+                t_s: 0.0,
+            });
             let motion = match start {
                 Start::AtNode(u) => {
                     at_nodes.push(i);
@@ -311,8 +359,24 @@ impl<'m> World<'m> {
         world
     }
 
-    /// Runs until `duration_s` and summarises.
+    /// Runs until `duration_s` and summarises. Robots with an external brain
+    /// are kept waiting where they are (use [`advance`](World::advance) to
+    /// drive them).
     pub fn run(&mut self, duration_s: f64) -> WorldSummary {
+        while let Some(robot) = self.advance(duration_s) {
+            let here = self.motions[robot].to;
+            self.resolve(robot, here, std::iter::empty());
+        }
+        self.summary()
+    }
+
+    /// Advances time until a robot with an external brain needs a decision
+    /// (returns it; time stands still until [`resolve`](World::resolve)), or
+    /// until `until` (returns `None`).
+    pub fn advance(&mut self, until: f64) -> Option<usize> {
+        if let Some(&robot) = self.pending.front() {
+            return Some(robot);
+        }
         loop {
             let arrival = self.events.peek().map_or(f64::INFINITY, |e| e.t);
             let attrition = self
@@ -321,7 +385,7 @@ impl<'m> World<'m> {
                 .copied()
                 .unwrap_or(f64::INFINITY);
             let t = arrival.min(attrition);
-            if t > duration_s {
+            if t > until {
                 break;
             }
             self.truth.advance(t, self.alive);
@@ -341,17 +405,53 @@ impl<'m> World<'m> {
             if m.from != m.to {
                 m.previous = Some(m.from);
                 let u = m.to;
+                self.arrivals[robot] = Arrival {
+                    node: u,
+                    idleness_s: self.truth.idleness(u as usize),
+                    mean_idleness_s: self.truth.mean_idleness(),
+                    t_s: t,
+                };
                 self.truth.visit(u as usize);
                 self.beliefs[robot].record_visit(u, t);
             }
             self.decide_and_depart(robot);
+            if let Some(&robot) = self.pending.front() {
+                return Some(robot);
+            }
         }
-        self.truth.advance(duration_s, self.alive);
-        self.t = duration_s;
-        self.summary()
+        if until > self.t {
+            self.truth.advance(until, self.alive);
+            self.t = until;
+        }
+        None
+    }
+
+    /// The decision for external robot `robot` (the one
+    /// [`advance`](World::advance) returned): its goal node, and the messages
+    /// it broadcasts (they go out, and set off their replies, before it
+    /// departs). A robot that is not waiting is left alone.
+    pub fn resolve(
+        &mut self,
+        robot: usize,
+        goal: NodeId,
+        outgoing: impl IntoIterator<Item = Body>,
+    ) {
+        let Some(i) = self.pending.iter().position(|&r| r == robot) else {
+            return;
+        };
+        self.pending.remove(i);
+        self.decisions += 1;
+        self.in_flight
+            .extend(outgoing.into_iter().map(|b| (robot, b)));
+        self.exchange(robot);
+        self.depart(robot, goal);
     }
 
     fn decide_and_depart(&mut self, robot: usize) {
+        if self.strategies[robot].is_none() {
+            self.pending.push_back(robot);
+            return;
+        }
         let here = self.motions[robot].to;
         let view = View {
             map: self.map,
@@ -370,9 +470,18 @@ impl<'m> World<'m> {
             belief: &self.beliefs[robot],
             perception: &view,
         };
-        let goal = self.strategies[robot].decide(&ctx);
+        let Some(strategy) = self.strategies[robot].as_mut() else {
+            return;
+        };
+        let goal = strategy.decide(&ctx);
         self.decisions += 1;
         self.exchange(robot);
+        self.depart(robot, goal);
+    }
+
+    /// Sends `robot` from the node it stands on towards `goal`.
+    fn depart(&mut self, robot: usize, goal: NodeId) {
+        let here = self.motions[robot].to;
         let next = if (goal as usize) >= self.map.node_count() {
             self.invalid_goals += 1;
             here
@@ -408,6 +517,9 @@ impl<'m> World<'m> {
     fn exchange(&mut self, robot: usize) {
         let mut budget = MAX_CASCADE;
         loop {
+            if self.strategies[robot].is_none() && self.in_flight.is_empty() {
+                return;
+            }
             self.queue_outbox(robot);
             if self.in_flight.is_empty() {
                 return;
@@ -428,17 +540,22 @@ impl<'m> World<'m> {
                 agent: robot as AgentId,
                 belief: &self.beliefs[robot],
             };
-            self.strategies[robot].on_settled(&ctx);
+            let Some(strategy) = self.strategies[robot].as_mut() else {
+                return;
+            };
+            strategy.on_settled(&ctx);
             if budget == 0 {
-                while self.strategies[robot].poll_outbox().is_some() {}
+                while strategy.poll_outbox().is_some() {}
                 return;
             }
         }
     }
 
     fn queue_outbox(&mut self, robot: usize) {
-        while let Some(body) = self.strategies[robot].poll_outbox() {
-            self.in_flight.push_back((robot, body));
+        if let Some(strategy) = self.strategies[robot].as_mut() {
+            while let Some(body) = strategy.poll_outbox() {
+                self.in_flight.push_back((robot, body));
+            }
         }
     }
 
@@ -497,12 +614,18 @@ impl<'m> World<'m> {
                 agent: to as AgentId,
                 belief: &self.beliefs[to],
             };
-            let handled = known_sender && self.strategies[to].on_message(&ctx, from, &msg.body);
+            let handled = known_sender
+                && match self.strategies[to].as_mut() {
+                    Some(s) => s.on_message(&ctx, from, &msg.body),
+                    None => true,
+                };
             if !(handled && fits_belief) {
                 self.ignored += 1;
             }
-            while let Some(reply) = self.strategies[to].poll_outbox() {
-                self.in_flight.push_back((to, reply));
+            if let Some(s) = self.strategies[to].as_mut() {
+                while let Some(reply) = s.poll_outbox() {
+                    self.in_flight.push_back((to, reply));
+                }
             }
         }
     }
@@ -537,6 +660,72 @@ impl<'m> World<'m> {
     /// Ground-truth last-visit times and metrics.
     pub fn truth(&self) -> &IdlenessTracker {
         &self.truth
+    }
+
+    /// The map.
+    pub fn map(&self) -> &'m Map {
+        self.map
+    }
+
+    /// Current time, seconds.
+    pub fn now(&self) -> f64 {
+        self.t
+    }
+
+    /// Number of robots, alive or not.
+    pub fn robots(&self) -> usize {
+        self.motions.len()
+    }
+
+    /// Whether robot `i` is still in the fleet.
+    pub fn is_alive(&self, i: usize) -> bool {
+        self.motions[i].alive
+    }
+
+    /// Robot `i`'s belief.
+    pub fn belief(&self, i: usize) -> &Belief {
+        &self.beliefs[i]
+    }
+
+    /// The node robot `i` is at (while deciding) or heading for.
+    pub fn node_of(&self, i: usize) -> NodeId {
+        self.motions[i].to
+    }
+
+    /// The node robot `i` last left, if it has moved.
+    pub fn previous_of(&self, i: usize) -> Option<NodeId> {
+        self.motions[i].previous
+    }
+
+    /// Robot `i`'s latest arrival (its start node, with zeros, before any).
+    pub fn arrival(&self, i: usize) -> Arrival {
+        self.arrivals[i]
+    }
+
+    /// What robot `i` perceives now within the observation radius.
+    pub fn perception(&self, i: usize) -> impl Perception + '_ {
+        View {
+            map: self.map,
+            motions: &self.motions,
+            truth: &self.truth,
+            me: i,
+            t: self.t,
+            radius: self.cfg.obs_radius_m,
+        }
+    }
+
+    /// Where robot `i` is: at a node, or on an edge with the fraction of it
+    /// travelled.
+    pub fn location(&self, i: usize) -> (NodeId, NodeId, f64) {
+        let m = &self.motions[i];
+        if m.from == m.to || m.arrive <= m.depart {
+            return (m.to, m.to, 1.0);
+        }
+        (
+            m.from,
+            m.to,
+            ((self.t - m.depart) / (m.arrive - m.depart)).clamp(0.0, 1.0),
+        )
     }
 
     /// Robot `i`'s position now.

@@ -73,10 +73,8 @@ fn bad_input_gives_one_clear_line_and_a_failure_code() {
         (vec!["run", "--strategy", "magic"], "unknown strategy"),
         (vec!["run", "--agents", "x"], "--agents"),
         (vec!["run", "--agents", "0"], "at least 1"),
-        (
-            vec!["run", "--agents", "99", "--start", "random"],
-            "distinct start nodes",
-        ),
+        (vec!["run", "--burst", "0.5"], "--burst"),
+        (vec!["run", "--speed", "0"], "--speed"),
         (vec!["run", "--comms", "1.5"], "--comms"),
         (vec!["run", "--obs-radius", "-3"], "--obs-radius"),
         (vec!["run", "--attrition", "300,soon"], "soon"),
@@ -116,10 +114,14 @@ fn a_bad_map_file_names_file_and_line() {
 fn every_strategy_runs_on_every_shipped_map() {
     for map in firmware_agent::map::SHIPPED_MAPS {
         for k in firmware_agent::strategy::StrategyKind::ALL {
-            let (code, stdout, stderr) = hil_sim(&["run", "--map", map, "--strategy", k.name(), "--json"]);
+            let (code, stdout, stderr) =
+                hil_sim(&["run", "--map", map, "--strategy", k.name(), "--json"]);
             assert_eq!(code, 0, "{map} {k}: {stderr}");
             let v: serde_json::Value = serde_json::from_str(&stdout).unwrap();
-            assert!(v["avg_idleness_s"].as_f64().is_some_and(|a| a > 0.0), "{map} {k}");
+            assert!(
+                v["avg_idleness_s"].as_f64().is_some_and(|a| a > 0.0),
+                "{map} {k}"
+            );
         }
     }
 }

@@ -219,3 +219,43 @@ fn exact_and_sampled_idleness_agree() {
         );
     }
 }
+
+#[test]
+fn an_external_brain_is_asked_and_sees_the_reward_terms() {
+    use hil_sim::world::Brain;
+    let map = segment();
+    let cfg = WorldConfig {
+        speed_mps: 2.0,
+        ..Default::default()
+    };
+    let mut w = World::new(&map, cfg, vec![(Start::AtNode(0), Brain::External)]);
+    assert_eq!(w.advance(20.0), Some(0));
+    assert_eq!((w.now(), w.node_of(0)), (0.0, 0));
+    assert_eq!(w.advance(20.0), Some(0), "time stands still until resolved");
+    w.resolve(
+        0,
+        1,
+        [Body::Visit {
+            node: 0,
+            time_s: 0.0,
+        }],
+    );
+    assert_eq!(w.advance(20.0), Some(0));
+    let a = w.arrival(0);
+    // At t = 5: node 1 idle since 0 (5 s), node 0 visited at 0 (5 s).
+    assert_eq!(
+        (a.node, a.t_s, a.idleness_s, a.mean_idleness_s),
+        (1, 5.0, 5.0, 5.0)
+    );
+    assert_eq!(w.belief(0).last_visit(1), 5.0);
+    w.resolve(0, 0, []);
+    assert_eq!(w.advance(20.0), Some(0));
+    let a = w.arrival(0);
+    // At t = 10: node 0 idle 10 s, node 1 idle 5 s.
+    assert_eq!((a.node, a.idleness_s, a.mean_idleness_s), (0, 10.0, 7.5));
+    w.resolve(0, 1, []);
+    // Nobody else needs a decision before 12 s.
+    assert_eq!(w.advance(12.0), None);
+    assert_eq!(w.now(), 12.0);
+    assert_eq!(w.location(0), (0, 1, 0.4), "2 s into a 5 s edge");
+}

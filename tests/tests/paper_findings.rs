@@ -16,11 +16,20 @@ fn late_idleness(strategy: StrategyKind, attrition: bool) -> f64 {
         let s = Scenario {
             strategy,
             seed,
-            attrition_s: if attrition { vec![300.0, 1100.0] } else { vec![] },
+            attrition_s: if attrition {
+                vec![300.0, 1100.0]
+            } else {
+                vec![]
+            },
             ..Scenario::default()
         };
         let out = s.run(true).expect("runs");
-        let late: Vec<f64> = out.series.iter().filter(|x| x.t_s > 1500.0).map(|x| x.avg_idleness_s).collect();
+        let late: Vec<f64> = out
+            .series
+            .iter()
+            .filter(|x| x.t_s > 1500.0)
+            .map(|x| x.avg_idleness_s)
+            .collect();
         total += late.iter().sum::<f64>() / late.len() as f64;
     }
     total / SEEDS as f64
@@ -32,5 +41,8 @@ fn ahpa_suffers_from_lost_attrition_notices_and_sebs_does_not() {
     let sebs = late_idleness(StrategyKind::Sebs, true) / late_idleness(StrategyKind::Sebs, false);
     eprintln!("late idleness with / without attrition: ahpa {ahpa:.2}×, sebs {sebs:.2}×");
     assert!(ahpa >= 2.0, "AHPA degrades only {ahpa:.2}×");
-    assert!(sebs < ahpa / 2.0, "SEBS degrades {sebs:.2}×, AHPA {ahpa:.2}×");
+    assert!(
+        sebs < ahpa / 2.0,
+        "SEBS degrades {sebs:.2}×, AHPA {ahpa:.2}×"
+    );
 }

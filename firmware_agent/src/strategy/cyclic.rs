@@ -75,7 +75,7 @@ mod tests {
         let tour = Arc::new(Tour::solve(&m, 4, 1));
         assert_eq!(tour.walk(), &[0, 1, 2, 1]);
         let b = Belief::new(3);
-        let mut decide = |s: &mut Cyclic, node, previous| {
+        let decide = |s: &mut Cyclic, node, previous| {
             s.decide(&Context {
                 map: &m,
                 now: 0.0,

@@ -63,7 +63,7 @@ pub struct Gbs {
 }
 
 impl Gbs {
-    pub fn gbs(map: &Map, params: GbsParams, rng: ChaCha8Rng) -> Gbs {
+    pub fn greedy(map: &Map, params: GbsParams, rng: ChaCha8Rng) -> Gbs {
         Gbs {
             rng,
             params,
@@ -73,13 +73,13 @@ impl Gbs {
         }
     }
 
-    pub fn sebs(map: &Map, params: GbsParams, team: usize, rng: ChaCha8Rng) -> Gbs {
+    pub fn state_exchange(map: &Map, params: GbsParams, team: usize, rng: ChaCha8Rng) -> Gbs {
         Gbs {
             sebs: Some(Intentions {
                 team,
                 next: vec![None; team],
             }),
-            ..Gbs::gbs(map, params, rng)
+            ..Gbs::greedy(map, params, rng)
         }
     }
 
@@ -207,7 +207,7 @@ mod tests {
     #[test]
     fn gbs_follows_the_posterior_worked_by_hand() {
         let m = star();
-        let mut s = Gbs::gbs(&m, GbsParams::default(), ChaCha8Rng::seed_from_u64(0));
+        let mut s = Gbs::greedy(&m, GbsParams::default(), ChaCha8Rng::seed_from_u64(0));
         // g(1) = 50/1 = 50 → P = 0.1^(1 − 0.5) = 0.316; g(2) = 80/2 = 40 → P = 0.1^0.6 = 0.251.
         assert!((s.posterior(50.0, 1.0) - 0.1f64.powf(0.5)).abs() < 1e-12);
         assert!((s.posterior(80.0, 2.0) - 0.1f64.powf(0.6)).abs() < 1e-12);
@@ -226,7 +226,7 @@ mod tests {
     fn sebs_avoids_a_node_a_peer_intends_to_visit() {
         let m = star();
         let b = belief();
-        let mut s = Gbs::sebs(&m, GbsParams::default(), 2, ChaCha8Rng::seed_from_u64(0));
+        let mut s = Gbs::state_exchange(&m, GbsParams::default(), 2, ChaCha8Rng::seed_from_u64(0));
         let ctx = MessageContext {
             map: &m,
             now: 90.0,
