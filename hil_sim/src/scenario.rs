@@ -238,6 +238,7 @@ impl Scenario {
             victim: Victim::LowestId,
             seed: self.seed,
             record_series,
+            fuse_perception: false,
         }
     }
 

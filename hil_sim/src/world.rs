@@ -85,6 +85,10 @@ pub struct WorldConfig {
     pub seed: u64,
     /// Keep the per-second time series.
     pub record_series: bool,
+    /// Fold what a robot sees within its radius (the true last visits of
+    /// those nodes) into its belief at each decision. The learned policy's
+    /// agents do; the classic strategies, like the reference's, do not.
+    pub fuse_perception: bool,
 }
 
 impl Default for WorldConfig {
@@ -98,6 +102,7 @@ impl Default for WorldConfig {
             victim: Victim::LowestId,
             seed: 0,
             record_series: false,
+            fuse_perception: false,
         }
     }
 }
@@ -448,6 +453,20 @@ impl<'m> World<'m> {
     }
 
     fn decide_and_depart(&mut self, robot: usize) {
+        if self.cfg.fuse_perception {
+            let belief = &mut self.beliefs[robot];
+            View {
+                map: self.map,
+                motions: &self.motions,
+                truth: &self.truth,
+                me: robot,
+                t: self.t,
+                radius: self.cfg.obs_radius_m,
+            }
+            .visible_nodes(&mut |u, lv| {
+                belief.record_visit(u, lv);
+            });
+        }
         if self.strategies[robot].is_none() {
             self.pending.push_back(robot);
             return;

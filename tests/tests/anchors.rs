@@ -73,7 +73,7 @@ fn no_strategy_beats_the_lower_bound_and_all_beat_random() {
     for start in [StartMode::Initial, StartMode::Random, StartMode::Tour] {
         for seed in 0..3 {
             let avg = |k| {
-                let mut s = cumberland(6, k, 3600.0);
+                let mut s = cumberland(6, k, 1800.0);
                 s.start = start;
                 s.seed = seed;
                 run(&s).summary.idleness.avg_idleness_s

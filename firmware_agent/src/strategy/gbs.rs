@@ -9,11 +9,16 @@
 //! a neighbour that `count` other robots intend to visit by
 //! `2^(N − count) / (2^N − 1)` (N the team size).
 //!
-//! Parameters are the current reference's: G1 = 0.1, G2 = 100 s/px,
-//! edge_min = 1 px (the per-map tables of the 2013 papers are disabled
-//! upstream). Because the reference defines G2 and edge_min in pixels of the
-//! map file, edge lengths are converted to pixels with the map's resolution
-//! once, at construction.
+//! Parameters: G1 = 0.1 throughout. SEBS uses G2 = 100 s/px and
+//! edge_min = 1 px, as the current reference does (its per-map table is
+//! compiled out). GBS keeps the original implementation's per-map table
+//! ([`GbsParams::for_gbs`]: G2 by team size and edge_min for grid, example
+//! and cumberland), as patrolling_sim's `GBS_Agent` applies it; without it,
+//! edge_min = 1 px lets the shortest edges dominate the gain and robots that
+//! share one idleness table herd along them (on Cumberland with 6 robots it
+//! then patrols worse than a random walk). Because the reference defines G2
+//! and edge_min in pixels of the map file, edge lengths are converted to
+//! pixels with the map's resolution once, at construction.
 //!
 //! On an attrition notice SEBS forgets the lost robot's last intention; the
 //! reference keeps it forever, which only penalises a node nobody is heading
@@ -33,6 +38,25 @@ pub struct GbsParams {
     pub g2_s_per_px: f64,
     /// Shortest edge length used in the gain, pixels.
     pub edge_min_px: f64,
+}
+
+impl GbsParams {
+    /// GBS's parameters for `map` with `team` robots: the original
+    /// implementation's table (`patrolling_sim.md` §4.7), else the defaults.
+    pub fn for_gbs(map: &str, team: usize) -> GbsParams {
+        let (g2_by_team, edge_min_px): (&[f64; 6], f64) = match map {
+            "grid" => (&[20.54, 17.70, 11.15, 10.71, 10.29, 9.13], 1.0),
+            "example" => (&[220.0, 180.5, 159.3, 137.15, 126.1, 126.1], 20.0),
+            "cumberland" => (&[152.0, 100.4, 80.74, 77.0, 63.5, 63.5], 50.0),
+            _ => return GbsParams::default(),
+        };
+        let slot = [1, 2, 4, 6, 8, 12].iter().position(|&n| n == team);
+        GbsParams {
+            g2_s_per_px: slot.map_or(100.0, |i| g2_by_team[i]),
+            edge_min_px,
+            ..GbsParams::default()
+        }
+    }
 }
 
 impl Default for GbsParams {
@@ -220,6 +244,19 @@ mod tests {
                 time_s: 100.0
             })
         );
+    }
+
+    #[test]
+    fn gbs_uses_the_original_table() {
+        let p = GbsParams::for_gbs("cumberland", 6);
+        assert_eq!((p.g2_s_per_px, p.edge_min_px), (77.0, 50.0));
+        let p = GbsParams::for_gbs("cumberland", 5);
+        assert_eq!(
+            (p.g2_s_per_px, p.edge_min_px),
+            (100.0, 50.0),
+            "other team sizes keep G2 = 100"
+        );
+        assert_eq!(GbsParams::for_gbs("ctcv", 6), GbsParams::default());
     }
 
     #[test]

@@ -246,7 +246,7 @@ pub fn build(
         StrategyKind::Hcr => Box::new(HeuristicConscientiousReactive::new(rng)),
         StrategyKind::Hpcc => Box::new(HeuristicPathfinderCognitive::new(map, rng)),
         StrategyKind::Cyclic => Box::new(Cyclic::new(plan.tour.clone())),
-        StrategyKind::Gbs => Box::new(Gbs::greedy(map, GbsParams::default(), rng)),
+        StrategyKind::Gbs => Box::new(Gbs::greedy(map, GbsParams::for_gbs(map.name(), n), rng)),
         StrategyKind::Sebs => Box::new(Gbs::state_exchange(map, GbsParams::default(), n, rng)),
         StrategyKind::Cbls => Box::new(ConcurrentBayesianLearning::new(map, n, rng)),
         StrategyKind::Dtag => Box::new(DtaGreedy::new(map, plan, agent)),
