@@ -2,10 +2,11 @@
 //! visited, as far as it knows.
 //!
 //! Merging is a per-node maximum, so any subset of delivered reports gives a
-//! consistent belief, in any order, and duplicates are harmless. Peers and
-//! attrition beliefs join this module with the coordination strategies.
+//! consistent belief, in any order, and duplicates are harmless. It also
+//! keeps, per peer, the latest report of where it was going and whether it is
+//! believed gone (an attrition notice).
 
-use proto::{Body, NodeId};
+use proto::{AgentId, Body, NodeId};
 
 /// The reference marks an agent's start node as visited slightly after the
 /// others (0.1 s) "to avoid going back at the initial vertex": with every
@@ -13,19 +14,77 @@ use proto::{Body, NodeId};
 /// return to where it started.
 pub const START_MARK_S: f64 = 0.1;
 
-/// Believed last-visit time (seconds of fleet time) of every node.
+/// The latest word of a peer: it left `node` for `next` at `time_s`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PeerReport {
+    pub node: NodeId,
+    pub next: NodeId,
+    pub time_s: f64,
+}
+
+/// What the agent believes about one peer.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct PeerBelief {
+    pub report: Option<PeerReport>,
+    /// An attrition notice said it is gone.
+    pub gone: bool,
+}
+
+/// Believed last-visit time (seconds of fleet time) of every node, and what
+/// is known of each peer.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Belief {
     last_visit: Vec<f64>,
+    peers: Vec<PeerBelief>,
 }
 
 impl Belief {
     /// A belief over `nodes` nodes, all last visited at time 0 (the start of
-    /// the patrol), allocated once.
+    /// the patrol), allocated once; no peer table.
     pub fn new(nodes: usize) -> Belief {
+        Belief::with_fleet(nodes, 0)
+    }
+
+    /// A belief over `nodes` nodes and a fleet of `fleet` agents.
+    pub fn with_fleet(nodes: usize, fleet: usize) -> Belief {
         Belief {
             last_visit: vec![0.0; nodes],
+            peers: vec![PeerBelief::default(); fleet],
         }
+    }
+
+    /// What is known of each fleet member, by agent id.
+    pub fn peers(&self) -> &[PeerBelief] {
+        &self.peers
+    }
+
+    /// Folds what a message says about its sender into the peer table: an
+    /// intent tells where it was going, a visit where it was; an attrition
+    /// notice marks an agent gone. Returns `false` for an agent outside the
+    /// fleet (ignored).
+    pub fn note_peer(&mut self, from: AgentId, body: &Body, now: f64) -> bool {
+        let (agent, report) = match *body {
+            Body::Intent { node, next, time_s } => (from, Some((node, next, time_s))),
+            Body::Visit { node, time_s } => (from, Some((node, node, time_s))),
+            Body::AttritionNotice { lost } => (lost, None),
+            _ => return true,
+        };
+        if agent == proto::MONITOR_ID && report.is_some() {
+            return false;
+        }
+        let Some(p) = self.peers.get_mut(agent as usize) else {
+            return self.peers.is_empty();
+        };
+        match report {
+            Some((node, next, time_s)) => {
+                let time_s = time_s.min(now);
+                if p.report.is_none_or(|r| r.time_s <= time_s) {
+                    p.report = Some(PeerReport { node, next, time_s });
+                }
+            }
+            None => p.gone = true,
+        }
+        true
     }
 
     /// Number of nodes covered.
@@ -106,6 +165,18 @@ mod tests {
         ab.merge(&again);
         assert_eq!(ab, again);
         assert_eq!(ab.idleness(1, 10.0), 3.0);
+    }
+
+    #[test]
+    fn peers_are_tracked_and_outsiders_refused() {
+        let mut b = Belief::with_fleet(3, 2);
+        assert!(b.note_peer(1, &Body::Intent { node: 0, next: 2, time_s: 4.0 }, 5.0));
+        assert!(b.note_peer(1, &Body::Intent { node: 1, next: 0, time_s: 3.0 }, 5.0), "older news");
+        assert_eq!(b.peers()[1].report, Some(PeerReport { node: 0, next: 2, time_s: 4.0 }));
+        assert!(b.note_peer(proto::MONITOR_ID, &Body::AttritionNotice { lost: 1 }, 6.0));
+        assert!(b.peers()[1].gone);
+        assert!(!b.note_peer(7, &Body::Visit { node: 0, time_s: 1.0 }, 5.0));
+        assert!(!b.note_peer(proto::MONITOR_ID, &Body::AttritionNotice { lost: 9 }, 5.0));
     }
 
     #[test]

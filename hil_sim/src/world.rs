@@ -306,7 +306,7 @@ impl<'m> World<'m> {
                 Brain::Strategy(s) => Some(s),
                 Brain::External => None,
             });
-            world.beliefs.push(Belief::new(map.node_count()));
+            world.beliefs.push(Belief::with_fleet(map.node_count(), n));
             let node = match start {
                 Start::AtNode(u) => u,
                 Start::OnEdge { to, .. } => to,
@@ -626,7 +626,8 @@ impl<'m> World<'m> {
             self.delivered += 1;
             let from = msg.envelope.sender;
             let known_sender = from == MONITOR_ID || (from as usize) < robots;
-            let fits_belief = self.beliefs[to].apply(&msg.body, self.t);
+            let fits_belief =
+                self.beliefs[to].apply(&msg.body, self.t) && self.beliefs[to].note_peer(from, &msg.body, self.t);
             let ctx = MessageContext {
                 map: self.map,
                 now: self.t,

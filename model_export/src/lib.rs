@@ -1,5 +1,11 @@
 //! MAGEC training, export and quantisation.
 //!
-//! Empty for now: the training environment, the actor/critic, MAPPO and the ONNX
-//! exporter land here (see `DESIGN.md`). The crate exists so the workspace has its
-//! final shape and the dependency direction `hil_sim ← model_export` is fixed.
+//! - [`batch`]: observations gathered into one batch of graphs for the actor;
+//! - [`env`]: the multi-agent training environment over the event-driven world;
+//! - [`model`]: the actor (graph network) and the critic;
+//! - [`mappo`]: advantages with variable time steps, and the PPO update.
+
+pub mod batch;
+pub mod env;
+pub mod mappo;
+pub mod model;

@@ -1,0 +1,514 @@
+//! The multi-agent training environment, over the exact event-driven world.
+//!
+//! Decisions are asynchronous, as on the robots: an agent is asked only when
+//! it reaches a node (the world stops there, see `World::advance`), and its
+//! transition stays open until its next decision. Closing it records the
+//! time `dt` between the two decisions (for `γ^dt` discounting) and the
+//! reward earned in between:
+//!
+//! - local, on reaching node `v`: `α · I_v / (mean_u I_u + ε)` with the
+//!   ground-truth idleness just before the visit;
+//! - terminal, at the end of the episode, to every agent still alive:
+//!   `β · t / (mean_u I_u + ε)`, `t` the episode's length in seconds.
+//!
+//! α = 1 and β = 0.5 as in the paper. The reference ran every agent in
+//! lock-step and stored forced "keep going" actions for agents in the middle
+//! of an edge; the paper names that a limitation, and here there are none.
+//!
+//! Partial observability is honest: an agent's belief comes from its own
+//! visits, what it sees within its radius (the world folds it in at each
+//! decision) and the intents its peers broadcast through the lossy bus
+//! (each decision sends one `Intent`: node reached, next node, time). The
+//! reference overwrote every belief with the truth after each step; not here.
+//! Peers appear in the observation where the agent sees them (exact), or
+//! where their last intent puts them (dead reckoning at the fleet speed).
+
+use firmware_agent::map::{MAX_DEGREE, Map};
+use firmware_agent::observation::{
+    KnownAgent, Location, Observation, ObservationError, ObservationLimits,
+};
+use firmware_agent::strategy::Perception;
+use hil_sim::faults::LossModel;
+use hil_sim::world::{Brain, Start, World, WorldConfig, derive_seed};
+use proto::{AgentId, Body, NodeId};
+use rand::SeedableRng;
+use rand::seq::index::sample;
+use rand_chacha::ChaCha8Rng;
+
+/// Avoids dividing by a zero mean idleness.
+const EPS: f64 = 1e-8;
+/// A peer report older than this no longer places the peer in the graph.
+pub const PEER_REPORT_MAX_AGE_S: f64 = 120.0;
+
+/// One episode's parameters.
+#[derive(Clone, Debug, PartialEq)]
+pub struct EnvConfig {
+    pub agents: usize,
+    pub speed_mps: f64,
+    pub obs_radius_m: f64,
+    /// Fraction of messages delivered.
+    pub comms: f64,
+    pub episode_s: f64,
+    pub attrition_s: Vec<f64>,
+    pub alpha: f64,
+    pub beta: f64,
+    /// The critic's state is padded to this many nodes.
+    pub critic_max_nodes: usize,
+}
+
+impl Default for EnvConfig {
+    fn default() -> Self {
+        EnvConfig {
+            agents: 4,
+            speed_mps: 0.52,
+            obs_radius_m: 40.0,
+            comms: 0.1,
+            episode_s: 1800.0,
+            attrition_s: Vec::new(),
+            alpha: 1.0,
+            beta: 0.5,
+            critic_max_nodes: 48,
+        }
+    }
+}
+
+impl EnvConfig {
+    /// Width of [`PatrolEnv::global_state`].
+    pub fn state_dim(&self) -> usize {
+        let n = self.critic_max_nodes;
+        2 * n + n * n + 1
+    }
+}
+
+/// How one agent's open transition ended.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Closed {
+    pub agent: usize,
+    pub reward: f64,
+    /// Seconds from the decision to the next one (or to the episode's end).
+    pub dt: f64,
+    /// The episode (or the agent) ended here: no bootstrapping.
+    pub done: bool,
+}
+
+/// What the environment needs next.
+#[derive(Debug, PartialEq)]
+pub enum Step {
+    /// Agent `agent` stands at a node and needs an action; its observation
+    /// and the critic's state are in [`PatrolEnv::observation`] and
+    /// [`PatrolEnv::global_state`]. `closed` lists the transitions that ended
+    /// since the last step (this agent's previous one among them).
+    Decide { agent: usize, closed: Vec<Closed> },
+    /// The episode is over; every open transition is closed.
+    Done { closed: Vec<Closed> },
+}
+
+/// Why an episode cannot be set up.
+#[derive(Debug, thiserror::Error)]
+pub enum EnvError {
+    #[error("{0}")]
+    Observation(#[from] ObservationError),
+    #[error("the map has {nodes} nodes but the critic holds {max}")]
+    CriticTooSmall { nodes: usize, max: usize },
+    #[error("at least one agent is needed")]
+    NoAgents,
+}
+
+#[derive(Clone, Copy, Debug)]
+struct Open {
+    t: f64,
+}
+
+/// A running episode.
+pub struct PatrolEnv<'m> {
+    cfg: EnvConfig,
+    world: World<'m>,
+    open: Vec<Option<Open>>,
+    obs: Observation,
+    observable: Vec<bool>,
+    peers: Vec<KnownAgent>,
+    state: Vec<f32>,
+    finished: bool,
+}
+
+impl<'m> PatrolEnv<'m> {
+    /// Starts an episode on `map`: agents on distinct random nodes (seeded).
+    pub fn new(map: &'m Map, cfg: EnvConfig, seed: u64) -> Result<PatrolEnv<'m>, EnvError> {
+        if cfg.agents == 0 {
+            return Err(EnvError::NoAgents);
+        }
+        if map.node_count() > cfg.critic_max_nodes {
+            return Err(EnvError::CriticTooSmall {
+                nodes: map.node_count(),
+                max: cfg.critic_max_nodes,
+            });
+        }
+        let limits = ObservationLimits {
+            max_map_nodes: map.node_count(),
+            max_agents: cfg.agents,
+        };
+        let mut rng = ChaCha8Rng::seed_from_u64(derive_seed(seed, 300));
+        let starts: Vec<NodeId> = if cfg.agents <= map.node_count() {
+            sample(&mut rng, map.node_count(), cfg.agents)
+                .into_iter()
+                .map(|u| u as NodeId)
+                .collect()
+        } else {
+            (0..cfg.agents)
+                .map(|i| (i % map.node_count()) as NodeId)
+                .collect()
+        };
+        let world_cfg = WorldConfig {
+            speed_mps: cfg.speed_mps,
+            obs_radius_m: cfg.obs_radius_m,
+            loss: LossModel::Bernoulli {
+                delivery: cfg.comms,
+            },
+            attrition_s: cfg.attrition_s.clone(),
+            seed,
+            fuse_perception: true,
+            ..WorldConfig::default()
+        };
+        let robots = starts
+            .iter()
+            .map(|&u| (Start::AtNode(u), Brain::External))
+            .collect();
+        let world = World::new(map, world_cfg, robots);
+        Ok(PatrolEnv {
+            open: vec![None; cfg.agents],
+            obs: Observation::new(limits),
+            observable: vec![false; map.node_count()],
+            peers: Vec::with_capacity(cfg.agents),
+            state: vec![0.0; cfg.state_dim()],
+            world,
+            cfg,
+            finished: false,
+        })
+    }
+
+    /// The world underneath (metrics, positions).
+    pub fn world(&self) -> &World<'m> {
+        &self.world
+    }
+
+    /// Runs to the next decision (or the end) and closes the transitions
+    /// that ended on the way.
+    pub fn step(&mut self) -> Result<Step, EnvError> {
+        let mut closed = Vec::new();
+        if self.finished {
+            return Ok(Step::Done { closed });
+        }
+        let next = self.world.advance(self.cfg.episode_s);
+        // Agents lost since the last step end their transition, unrewarded.
+        for a in 0..self.cfg.agents {
+            if !self.world.is_alive(a)
+                && let Some(o) = self.open[a].take()
+            {
+                closed.push(Closed {
+                    agent: a,
+                    reward: 0.0,
+                    dt: self.world.now() - o.t,
+                    done: true,
+                });
+            }
+        }
+        let Some(agent) = next else {
+            self.finished = true;
+            let t = self.world.now();
+            let mean = self.world.truth().mean_idleness();
+            for a in 0..self.cfg.agents {
+                if let Some(o) = self.open[a].take() {
+                    closed.push(Closed {
+                        agent: a,
+                        reward: self.cfg.beta * t / (mean + EPS),
+                        dt: t - o.t,
+                        done: true,
+                    });
+                }
+            }
+            return Ok(Step::Done { closed });
+        };
+        if let Some(o) = self.open[agent].take() {
+            let arrival = self.world.arrival(agent);
+            closed.push(Closed {
+                agent,
+                reward: self.cfg.alpha * arrival.idleness_s / (arrival.mean_idleness_s + EPS),
+                dt: self.world.now() - o.t,
+                done: false,
+            });
+        }
+        self.build_observation(agent)?;
+        self.build_state();
+        Ok(Step::Decide { agent, closed })
+    }
+
+    /// Takes action `action` (an index into the agent's neighbours; an
+    /// invalid index keeps it where it is for a moment) for the agent
+    /// [`step`](PatrolEnv::step) asked about.
+    pub fn act(&mut self, agent: usize, action: usize) {
+        let here = self.world.node_of(agent);
+        let next = self
+            .world
+            .map()
+            .neighbours(here)
+            .get(action)
+            .copied()
+            .unwrap_or(here);
+        let t = self.world.now();
+        self.open[agent] = Some(Open { t });
+        let intent = Body::Intent {
+            node: here,
+            next,
+            time_s: t,
+        };
+        self.world.resolve(agent, next, [intent]);
+    }
+
+    /// The observation of the agent being asked.
+    pub fn observation(&self) -> &Observation {
+        &self.obs
+    }
+
+    /// The critic's view of the whole world (ground truth, centralised
+    /// training only): per node (padded to `critic_max_nodes`) the idleness
+    /// divided by the mean and the robots' presence (split between the two
+    /// ends of an edge by progress), the normalised adjacency (edge length /
+    /// longest edge, 0 for none), and the episode's elapsed fraction.
+    pub fn global_state(&self) -> &[f32] {
+        &self.state
+    }
+
+    fn build_state(&mut self) {
+        let map = self.world.map();
+        let n = map.node_count();
+        let m = self.cfg.critic_max_nodes;
+        self.state.fill(0.0);
+        let truth = self.world.truth();
+        let mean = truth.mean_idleness().max(EPS);
+        for u in 0..n {
+            self.state[u] = (truth.idleness(u) / mean) as f32;
+        }
+        for a in 0..self.world.robots() {
+            if !self.world.is_alive(a) {
+                continue;
+            }
+            let (from, to, f) = self.world.location(a);
+            self.state[m + from as usize] += (1.0 - f) as f32;
+            self.state[m + to as usize] += f as f32;
+        }
+        let longest = (0..n as NodeId)
+            .flat_map(|u| map.neighbour_lengths(u).iter().copied())
+            .fold(f32::EPSILON, f32::max);
+        for u in 0..n as NodeId {
+            for (&v, &len) in map.neighbours(u).iter().zip(map.neighbour_lengths(u)) {
+                self.state[2 * m + u as usize * m + v as usize] = len / longest;
+            }
+        }
+        self.state[2 * m + m * m] = (self.world.now() / self.cfg.episode_s) as f32;
+    }
+
+    fn build_observation(&mut self, agent: usize) -> Result<(), EnvError> {
+        let map = self.world.map();
+        let now = self.world.now();
+        self.observable.fill(false);
+        self.peers.clear();
+        let view = self.world.perception(agent);
+        let observable = &mut self.observable;
+        view.visible_nodes(&mut |u, _| observable[u as usize] = true);
+        let mut seen = [false; 64];
+        let mut visible: Vec<usize> = Vec::new();
+        view.visible_peers(&mut |p, _| visible.push(p as usize));
+        for &p in &visible {
+            let (from, to, f) = self.world.location(p);
+            let location = if from == to || f >= 1.0 {
+                Location::AtNode(to)
+            } else {
+                let (a, b) = (map.position(from), map.position(to));
+                Location::OnEdge {
+                    from,
+                    to,
+                    position: a + (b - a) * f as f32,
+                }
+            };
+            self.peers.push(KnownAgent {
+                id: p as AgentId,
+                location,
+            });
+            if p < seen.len() {
+                seen[p] = true;
+            }
+        }
+        // Peers out of sight: where their last intent puts them.
+        for (p, pb) in self.world.belief(agent).peers().iter().enumerate() {
+            if p == agent || pb.gone || seen.get(p).copied().unwrap_or(false) {
+                continue;
+            }
+            let Some(r) = pb.report else { continue };
+            let age = now - r.time_s;
+            if age > PEER_REPORT_MAX_AGE_S || self.peers.len() + 1 >= self.obs.limits().max_agents {
+                continue;
+            }
+            let location = match map.edge_length(r.node, r.next) {
+                Some(len) if age * self.cfg.speed_mps < len as f64 => {
+                    let (a, b) = (map.position(r.node), map.position(r.next));
+                    let f = (age * self.cfg.speed_mps / len as f64) as f32;
+                    Location::OnEdge {
+                        from: r.node,
+                        to: r.next,
+                        position: a + (b - a) * f,
+                    }
+                }
+                _ => Location::AtNode(r.next),
+            };
+            self.peers.push(KnownAgent {
+                id: p as AgentId,
+                location,
+            });
+        }
+        let node = self.world.node_of(agent);
+        self.obs.build(
+            map,
+            self.world.belief(agent),
+            now,
+            node,
+            &self.observable,
+            &self.peers,
+        )?;
+        debug_assert!(self.obs.action_count() <= MAX_DEGREE);
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::Point2;
+
+    /// A square 0-1-2-3 of 10 m sides.
+    fn square() -> Map {
+        let pos = vec![
+            Point2::new(0.0, 0.0),
+            Point2::new(10.0, 0.0),
+            Point2::new(10.0, 10.0),
+            Point2::new(0.0, 10.0),
+        ];
+        Map::new(
+            "square",
+            pos,
+            &[vec![1, 3], vec![0, 2], vec![1, 3], vec![2, 0]],
+        )
+        .unwrap()
+    }
+
+    fn cfg(agents: usize) -> EnvConfig {
+        EnvConfig {
+            agents,
+            speed_mps: 1.0,
+            obs_radius_m: f64::INFINITY,
+            comms: 1.0,
+            episode_s: 35.0,
+            critic_max_nodes: 4,
+            ..EnvConfig::default()
+        }
+    }
+
+    #[test]
+    fn rewards_dt_and_masks_on_a_four_node_graph() {
+        let m = square();
+        let mut env = PatrolEnv::new(&m, cfg(1), 3).unwrap();
+        let Step::Decide { agent: 0, closed } = env.step().unwrap() else {
+            panic!()
+        };
+        assert!(closed.is_empty());
+        let start = env.world().node_of(0);
+        // Two neighbours on a square: two valid actions.
+        assert_eq!(env.observation().action_count(), 2);
+        assert_eq!(&env.observation().action_mask[..3], &[true, true, false]);
+        env.act(0, 0);
+        let first = m.neighbours(start)[0];
+        // 10 m at 1 m/s: the next decision is at t = 10, at `first`.
+        let Step::Decide { agent: 0, closed } = env.step().unwrap() else {
+            panic!()
+        };
+        assert_eq!(env.world().node_of(0), first);
+        assert_eq!(closed.len(), 1);
+        let c = closed[0];
+        assert_eq!((c.agent, c.dt, c.done), (0, 10.0, false));
+        // At t = 10: the start was visited at 0 (idle 10), the others never
+        // (idle 10): I_first = 10, mean = 10 → reward α·10/10 = 1.
+        assert!((c.reward - 1.0).abs() < 1e-6, "{}", c.reward);
+        env.act(0, 0);
+        let Step::Decide { closed, .. } = env.step().unwrap() else {
+            panic!()
+        };
+        // Every edge takes 10 s.
+        assert_eq!(closed[0].dt, 10.0);
+        env.act(0, 1);
+        let Step::Decide { .. } = env.step().unwrap() else {
+            panic!()
+        };
+        env.act(0, 1);
+        // The episode ends at 35 s, 5 s after the last decision: the terminal
+        // reward β·35/mean closes the open transition.
+        let Step::Done { closed } = env.step().unwrap() else {
+            panic!()
+        };
+        assert_eq!(closed.len(), 1);
+        let mean = env.world().truth().mean_idleness();
+        assert_eq!((closed[0].dt, closed[0].done), (5.0, true));
+        assert!((closed[0].reward - 0.5 * 35.0 / mean).abs() < 1e-9);
+        assert!(matches!(env.step().unwrap(), Step::Done { .. }));
+    }
+
+    #[test]
+    fn decisions_are_asynchronous_and_peers_are_known_by_intent() {
+        let m = square();
+        let mut env = PatrolEnv::new(&m, cfg(2), 1).unwrap();
+        let mut decisions = 0;
+        loop {
+            match env.step().unwrap() {
+                Step::Decide { agent, .. } => {
+                    decisions += 1;
+                    // Both robots see each other (radius ∞): 4 map rows + 2 agents.
+                    assert_eq!(env.observation().nodes, 6, "decision {decisions}");
+                    assert_eq!(env.global_state().len(), cfg(2).state_dim());
+                    env.act(agent, decisions % 2);
+                }
+                Step::Done { closed } => {
+                    assert_eq!(closed.len(), 2, "both open transitions close");
+                    break;
+                }
+            }
+        }
+        // Two robots, 35 s, 10 s edges: 4 decisions each.
+        assert_eq!(decisions, 8);
+    }
+
+    #[test]
+    fn same_seed_same_episode() {
+        let m = firmware_agent::map::shipped("cumberland").unwrap();
+        let run = |seed| {
+            let mut env = PatrolEnv::new(
+                &m,
+                EnvConfig {
+                    episode_s: 600.0,
+                    ..EnvConfig::default()
+                },
+                seed,
+            )
+            .unwrap();
+            let mut log = Vec::new();
+            while let Step::Decide { agent, closed } = env.step().unwrap() {
+                log.extend(
+                    closed
+                        .iter()
+                        .map(|c| (c.agent, c.reward.to_bits(), c.dt.to_bits())),
+                );
+                env.act(agent, log.len() % env.observation().action_count().max(1));
+            }
+            log
+        };
+        assert_eq!(run(5), run(5));
+        assert_ne!(run(5), run(6));
+    }
+}
