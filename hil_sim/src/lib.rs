@@ -3,8 +3,10 @@
 //! - [`world`]: the exact event-driven ground truth;
 //! - [`faults`]: message loss and attrition models;
 //! - [`metrics`]: idleness metrics (both flavours) and time series;
-//! - [`scenario`]: a run's parameters, robot placement, and running it.
+//! - [`scenario`]: a run's parameters, robot placement, and running it;
+//! - [`cli`]: the scenario flags and run reports both command lines share.
 
+pub mod cli;
 pub mod faults;
 pub mod metrics;
 pub mod scenario;

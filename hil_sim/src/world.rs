@@ -626,8 +626,8 @@ impl<'m> World<'m> {
             self.delivered += 1;
             let from = msg.envelope.sender;
             let known_sender = from == MONITOR_ID || (from as usize) < robots;
-            let fits_belief =
-                self.beliefs[to].apply(&msg.body, self.t) && self.beliefs[to].note_peer(from, &msg.body, self.t);
+            let fits_belief = self.beliefs[to].apply(&msg.body, self.t)
+                && self.beliefs[to].note_peer(from, &msg.body, self.t);
             let ctx = MessageContext {
                 map: self.map,
                 now: self.t,
@@ -758,7 +758,8 @@ impl<'m> World<'m> {
         self.truth.take_series()
     }
 
-    fn summary(&self) -> WorldSummary {
+    /// The metrics so far.
+    pub fn summary(&self) -> WorldSummary {
         WorldSummary {
             idleness: self.truth.summary(),
             decisions: self.decisions,

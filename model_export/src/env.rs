@@ -132,9 +132,46 @@ pub struct PatrolEnv<'m> {
 }
 
 impl<'m> PatrolEnv<'m> {
-    /// Starts an episode on `map`: agents on distinct random nodes (seeded).
+    /// Starts a training episode on `map`: agents on distinct random nodes
+    /// (seeded), faults as configured.
     pub fn new(map: &'m Map, cfg: EnvConfig, seed: u64) -> Result<PatrolEnv<'m>, EnvError> {
         if cfg.agents == 0 {
+            return Err(EnvError::NoAgents);
+        }
+        let mut rng = ChaCha8Rng::seed_from_u64(derive_seed(seed, 300));
+        let starts: Vec<Start> = if cfg.agents <= map.node_count() {
+            sample(&mut rng, map.node_count(), cfg.agents)
+                .into_iter()
+                .map(|u| Start::AtNode(u as NodeId))
+                .collect()
+        } else {
+            (0..cfg.agents)
+                .map(|i| Start::AtNode((i % map.node_count()) as NodeId))
+                .collect()
+        };
+        let world_cfg = WorldConfig {
+            speed_mps: cfg.speed_mps,
+            obs_radius_m: cfg.obs_radius_m,
+            loss: LossModel::Bernoulli {
+                delivery: cfg.comms,
+            },
+            attrition_s: cfg.attrition_s.clone(),
+            seed,
+            ..WorldConfig::default()
+        };
+        PatrolEnv::with_world(map, cfg, world_cfg, starts)
+    }
+
+    /// An episode with given start positions and world (faults, recording):
+    /// how a trained policy is evaluated on a `hil-sim` scenario. The world
+    /// always folds perception into the agents' beliefs.
+    pub fn with_world(
+        map: &'m Map,
+        cfg: EnvConfig,
+        world_cfg: WorldConfig,
+        starts: Vec<Start>,
+    ) -> Result<PatrolEnv<'m>, EnvError> {
+        if starts.is_empty() || starts.len() != cfg.agents {
             return Err(EnvError::NoAgents);
         }
         if map.node_count() > cfg.critic_max_nodes {
@@ -147,32 +184,11 @@ impl<'m> PatrolEnv<'m> {
             max_map_nodes: map.node_count(),
             max_agents: cfg.agents,
         };
-        let mut rng = ChaCha8Rng::seed_from_u64(derive_seed(seed, 300));
-        let starts: Vec<NodeId> = if cfg.agents <= map.node_count() {
-            sample(&mut rng, map.node_count(), cfg.agents)
-                .into_iter()
-                .map(|u| u as NodeId)
-                .collect()
-        } else {
-            (0..cfg.agents)
-                .map(|i| (i % map.node_count()) as NodeId)
-                .collect()
-        };
         let world_cfg = WorldConfig {
-            speed_mps: cfg.speed_mps,
-            obs_radius_m: cfg.obs_radius_m,
-            loss: LossModel::Bernoulli {
-                delivery: cfg.comms,
-            },
-            attrition_s: cfg.attrition_s.clone(),
-            seed,
             fuse_perception: true,
-            ..WorldConfig::default()
+            ..world_cfg
         };
-        let robots = starts
-            .iter()
-            .map(|&u| (Start::AtNode(u), Brain::External))
-            .collect();
+        let robots = starts.into_iter().map(|s| (s, Brain::External)).collect();
         let world = World::new(map, world_cfg, robots);
         Ok(PatrolEnv {
             open: vec![None; cfg.agents],
@@ -184,6 +200,11 @@ impl<'m> PatrolEnv<'m> {
             cfg,
             finished: false,
         })
+    }
+
+    /// The world underneath, mutably (to take its time series at the end).
+    pub fn world_mut(&mut self) -> &mut World<'m> {
+        &mut self.world
     }
 
     /// The world underneath (metrics, positions).

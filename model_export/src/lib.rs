@@ -1,11 +1,13 @@
 //! MAGEC training, export and quantisation.
 //!
 //! - [`batch`]: observations gathered into one batch of graphs for the actor;
+//! - [`config`]: the training configuration (TOML);
 //! - [`env`]: the multi-agent training environment over the event-driven world;
 //! - [`model`]: the actor (graph network) and the critic;
 //! - [`mappo`]: advantages with variable time steps, and the PPO update.
 
 pub mod batch;
+pub mod config;
 pub mod env;
 pub mod mappo;
 pub mod model;

@@ -1,0 +1,281 @@
+//! Training configuration, read from TOML (`model_export/configs/*.toml`).
+//!
+//! Every field has a default (the `lean` preset's training); unknown fields
+//! are errors, so a misspelt key cannot silently fall back to a default.
+
+use serde::Deserialize;
+
+use crate::env::EnvConfig;
+
+/// Which training graphs to draw.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum GraphKind {
+    /// The paper's training map statistics (8 × 6 lattice, 40 nodes, 56 edges).
+    Lattice,
+    /// Random geometric graphs of the given size range.
+    Random,
+    /// Alternate lattice and random graphs.
+    Mixed,
+}
+
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct GraphConfig {
+    pub kind: GraphKind,
+    pub spacing_m: f32,
+    /// Node counts for random graphs, inclusive.
+    pub min_nodes: usize,
+    pub max_nodes: usize,
+    /// A fresh graph every this many episodes (the reference: every 20th reset).
+    pub new_graph_every: usize,
+}
+
+impl Default for GraphConfig {
+    fn default() -> Self {
+        GraphConfig {
+            kind: GraphKind::Lattice,
+            spacing_m: 5.0,
+            min_nodes: 20,
+            max_nodes: 44,
+            new_graph_every: 1,
+        }
+    }
+}
+
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EnvSection {
+    pub agents: usize,
+    pub speed_mps: f64,
+    pub obs_radius_m: f64,
+    pub comms: f64,
+    pub episode_s: f64,
+    pub critic_max_nodes: usize,
+    pub alpha: f64,
+    pub beta: f64,
+}
+
+impl Default for EnvSection {
+    fn default() -> Self {
+        let e = EnvConfig::default();
+        EnvSection {
+            agents: e.agents,
+            speed_mps: e.speed_mps,
+            obs_radius_m: e.obs_radius_m,
+            comms: e.comms,
+            episode_s: 600.0,
+            critic_max_nodes: e.critic_max_nodes,
+            alpha: e.alpha,
+            beta: e.beta,
+        }
+    }
+}
+
+impl EnvSection {
+    pub fn env_config(&self) -> EnvConfig {
+        EnvConfig {
+            agents: self.agents,
+            speed_mps: self.speed_mps,
+            obs_radius_m: self.obs_radius_m,
+            comms: self.comms,
+            episode_s: self.episode_s,
+            attrition_s: Vec::new(),
+            alpha: self.alpha,
+            beta: self.beta,
+            critic_max_nodes: self.critic_max_nodes,
+        }
+    }
+}
+
+/// PPO settings; per-second discounting because decisions are irregular.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PpoSection {
+    /// Discount per second of patrol time (`γ^Δt`).
+    pub gamma_per_s: f64,
+    /// GAE λ per second (`(γλ)^Δt`).
+    pub lambda_per_s: f64,
+    pub epochs: usize,
+    pub minibatches: usize,
+    pub clip: f64,
+    pub entropy_coef: f64,
+    pub value_coef: f64,
+    pub max_grad_norm: f64,
+    pub huber_delta: f64,
+    pub actor_lr: f64,
+    pub critic_lr: f64,
+}
+
+impl Default for PpoSection {
+    fn default() -> Self {
+        // The reference: γ = 0.99 and λ = 0.95 per env step; a training-map
+        // edge (5 m at 0.52 m/s ≈ 9.6 s) took it about 2.5 steps, so one step
+        // ≈ 3.85 s: γ_s = 0.99^(1/3.85), λ_s = 0.95^(1/3.85).
+        PpoSection {
+            gamma_per_s: 0.99f64.powf(1.0 / 3.85),
+            lambda_per_s: 0.95f64.powf(1.0 / 3.85),
+            epochs: 8,
+            minibatches: 2,
+            clip: 0.2,
+            entropy_coef: 0.01,
+            value_coef: 1.0,
+            max_grad_norm: 10.0,
+            huber_delta: 10.0,
+            actor_lr: 3e-4,
+            critic_lr: 5e-4,
+        }
+    }
+}
+
+/// A whole training run.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrainConfig {
+    /// `lean` or `paper`.
+    pub preset: String,
+    pub seed: u64,
+    pub updates: usize,
+    /// Episodes collected (in parallel, in lock-step) per PPO update.
+    pub episodes_per_update: usize,
+    /// Greedy evaluation on Cumberland every this many updates (0: never).
+    pub eval_every: usize,
+    pub env: EnvSection,
+    pub graphs: GraphConfig,
+    pub ppo: PpoSection,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        TrainConfig {
+            preset: "lean".into(),
+            seed: 1,
+            updates: 60,
+            episodes_per_update: 4,
+            eval_every: 10,
+            env: EnvSection::default(),
+            graphs: GraphConfig::default(),
+            ppo: PpoSection::default(),
+        }
+    }
+}
+
+/// A configuration file that cannot be used.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("cannot read {path}: {source}")]
+    Io {
+        path: String,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{path}: {message}")]
+    Parse { path: String, message: String },
+    #[error("{path}: {field} {problem}")]
+    Invalid {
+        path: String,
+        field: &'static str,
+        problem: String,
+    },
+}
+
+impl TrainConfig {
+    /// Reads and checks a TOML file.
+    pub fn load(path: &str) -> Result<TrainConfig, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+            path: path.into(),
+            source,
+        })?;
+        TrainConfig::parse(path, &text)
+    }
+
+    /// Parses and checks TOML text; `path` names it in errors.
+    pub fn parse(path: &str, text: &str) -> Result<TrainConfig, ConfigError> {
+        let cfg: TrainConfig = toml::from_str(text).map_err(|e| ConfigError::Parse {
+            path: path.into(),
+            message: e.to_string().trim().replace('\n', " "),
+        })?;
+        cfg.check(path)?;
+        Ok(cfg)
+    }
+
+    fn check(&self, path: &str) -> Result<(), ConfigError> {
+        let bad = |field, problem: &str| {
+            Err(ConfigError::Invalid {
+                path: path.into(),
+                field,
+                problem: problem.into(),
+            })
+        };
+        if self.preset != "lean" && self.preset != "paper" {
+            return bad(
+                "preset",
+                &format!("must be \"lean\" or \"paper\", not {:?}", self.preset),
+            );
+        }
+        if self.updates == 0 || self.episodes_per_update == 0 {
+            return bad("updates", "and episodes_per_update must be at least 1");
+        }
+        if self.env.agents == 0 {
+            return bad("env.agents", "must be at least 1");
+        }
+        if !(self.env.speed_mps > 0.0 && self.env.episode_s > 0.0) {
+            return bad("env.speed_mps", "and env.episode_s must be positive");
+        }
+        if !(0.0..=1.0).contains(&self.env.comms) {
+            return bad("env.comms", "must be a fraction between 0 and 1");
+        }
+        if !(0.0 < self.ppo.gamma_per_s && self.ppo.gamma_per_s <= 1.0)
+            || !(0.0 < self.ppo.lambda_per_s && self.ppo.lambda_per_s <= 1.0)
+        {
+            return bad("ppo.gamma_per_s", "and ppo.lambda_per_s must be in (0, 1]");
+        }
+        if self.graphs.min_nodes < 2 || self.graphs.max_nodes < self.graphs.min_nodes {
+            return bad("graphs.min_nodes", "must be ≥ 2 and ≤ graphs.max_nodes");
+        }
+        if self.graphs.max_nodes.max(40) > self.env.critic_max_nodes {
+            return bad(
+                "env.critic_max_nodes",
+                "must hold the largest training graph (and 40 for Cumberland)",
+            );
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shipped_configs_parse() {
+        for name in ["lean", "paper", "tiny"] {
+            let path = format!("{}/configs/{name}.toml", env!("CARGO_MANIFEST_DIR"));
+            TrainConfig::load(&path).unwrap_or_else(|e| panic!("{e}"));
+        }
+    }
+
+    #[test]
+    fn bad_configs_say_what_is_wrong() {
+        let e = TrainConfig::parse("x.toml", "updatez = 3")
+            .unwrap_err()
+            .to_string();
+        assert!(e.starts_with("x.toml: ") && e.contains("updatez"), "{e}");
+        let e = TrainConfig::parse("x.toml", "[env]\nagents = \"four\"")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("agents"), "{e}");
+        let e = TrainConfig::parse("x.toml", "preset = \"huge\"")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("preset") && e.contains("huge"), "{e}");
+        let e = TrainConfig::parse("x.toml", "[env]\ncomms = 2.0")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("env.comms"), "{e}");
+        assert!(matches!(
+            TrainConfig::load("/nonexistent.toml"),
+            Err(ConfigError::Io { .. })
+        ));
+    }
+}
