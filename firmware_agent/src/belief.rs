@@ -170,12 +170,45 @@ mod tests {
     #[test]
     fn peers_are_tracked_and_outsiders_refused() {
         let mut b = Belief::with_fleet(3, 2);
-        assert!(b.note_peer(1, &Body::Intent { node: 0, next: 2, time_s: 4.0 }, 5.0));
-        assert!(b.note_peer(1, &Body::Intent { node: 1, next: 0, time_s: 3.0 }, 5.0), "older news");
-        assert_eq!(b.peers()[1].report, Some(PeerReport { node: 0, next: 2, time_s: 4.0 }));
+        assert!(b.note_peer(
+            1,
+            &Body::Intent {
+                node: 0,
+                next: 2,
+                time_s: 4.0
+            },
+            5.0
+        ));
+        assert!(
+            b.note_peer(
+                1,
+                &Body::Intent {
+                    node: 1,
+                    next: 0,
+                    time_s: 3.0
+                },
+                5.0
+            ),
+            "older news"
+        );
+        assert_eq!(
+            b.peers()[1].report,
+            Some(PeerReport {
+                node: 0,
+                next: 2,
+                time_s: 4.0
+            })
+        );
         assert!(b.note_peer(proto::MONITOR_ID, &Body::AttritionNotice { lost: 1 }, 6.0));
         assert!(b.peers()[1].gone);
-        assert!(!b.note_peer(7, &Body::Visit { node: 0, time_s: 1.0 }, 5.0));
+        assert!(!b.note_peer(
+            7,
+            &Body::Visit {
+                node: 0,
+                time_s: 1.0
+            },
+            5.0
+        ));
         assert!(!b.note_peer(proto::MONITOR_ID, &Body::AttritionNotice { lost: 9 }, 5.0));
     }
 

@@ -139,10 +139,10 @@ pub fn report(scenario: &Scenario, out: &RunOutput, args: &ReportArgs) -> Result
 pub fn summary_json(scenario: &Scenario, out: &RunOutput) -> serde_json::Value {
     let mut v = serde_json::to_value(out).unwrap_or_default();
     if let Some(obj) = v.as_object_mut() {
-        obj.insert(
-            "scenario".into(),
-            serde_json::to_value(scenario).unwrap_or_default(),
-        );
+        let mut sc = serde_json::to_value(scenario).unwrap_or_default();
+        // The run names what actually decided (e.g. `magec` from model-export).
+        sc["strategy"] = serde_json::Value::from(out.strategy.clone());
+        obj.insert("scenario".into(), sc);
     }
     v
 }

@@ -33,10 +33,14 @@ impl ObsBatch {
     /// Appends one observation as the next graph.
     pub fn push(&mut self, obs: &Observation) {
         let base = self.nodes as i64;
-        self.node_features.extend_from_slice(&obs.node_features[..obs.nodes * NODE_FEATURES]);
-        self.edge_source.extend(obs.edge_source[..obs.edges].iter().map(|s| s + base));
-        self.edge_target.extend(obs.edge_target[..obs.edges].iter().map(|t| t + base));
-        self.edge_features.extend_from_slice(&obs.edge_features[..obs.edges * EDGE_FEATURES]);
+        self.node_features
+            .extend_from_slice(&obs.node_features[..obs.nodes * NODE_FEATURES]);
+        self.edge_source
+            .extend(obs.edge_source[..obs.edges].iter().map(|s| s + base));
+        self.edge_target
+            .extend(obs.edge_target[..obs.edges].iter().map(|t| t + base));
+        self.edge_features
+            .extend_from_slice(&obs.edge_features[..obs.edges * EDGE_FEATURES]);
         for a in 0..MAX_DEGREE {
             self.action_rows.push(base + obs.action_rows[a]);
             self.action_mask.push(obs.action_mask[a]);
@@ -49,10 +53,13 @@ impl ObsBatch {
     pub fn extend(&mut self, other: &ObsBatch) {
         let base = self.nodes as i64;
         self.node_features.extend_from_slice(&other.node_features);
-        self.edge_source.extend(other.edge_source.iter().map(|s| s + base));
-        self.edge_target.extend(other.edge_target.iter().map(|t| t + base));
+        self.edge_source
+            .extend(other.edge_source.iter().map(|s| s + base));
+        self.edge_target
+            .extend(other.edge_target.iter().map(|t| t + base));
         self.edge_features.extend_from_slice(&other.edge_features);
-        self.action_rows.extend(other.action_rows.iter().map(|r| r + base));
+        self.action_rows
+            .extend(other.action_rows.iter().map(|r| r + base));
         self.action_mask.extend_from_slice(&other.action_mask);
         self.nodes += other.nodes;
         self.graphs += other.graphs;
@@ -82,14 +89,23 @@ mod tests {
         let (n0, e0) = (o.nodes, o.edges);
         o.build(&m, &b, 1.0, 5, &[true; 40], &[]).unwrap();
         batch.push(&o);
-        assert_eq!((batch.graphs, batch.nodes, batch.edges()), (2, n0 + o.nodes, e0 + o.edges));
+        assert_eq!(
+            (batch.graphs, batch.nodes, batch.edges()),
+            (2, n0 + o.nodes, e0 + o.edges)
+        );
         assert_eq!(batch.edge_source[e0], o.edge_source[0] + n0 as i64);
         assert_eq!(batch.action_rows[MAX_DEGREE], n0 as i64 + o.action_rows[0]);
         let mut twice = batch.clone();
         twice.extend(&batch);
         assert_eq!(twice.graphs, 4);
         let last = batch.edges() - 1;
-        assert_eq!(twice.edge_target[batch.edges() + last], batch.edge_target[last] + batch.nodes as i64);
-        assert_eq!(twice.edge_target[batch.edges()], batch.edge_target[0] + batch.nodes as i64);
+        assert_eq!(
+            twice.edge_target[batch.edges() + last],
+            batch.edge_target[last] + batch.nodes as i64
+        );
+        assert_eq!(
+            twice.edge_target[batch.edges()],
+            batch.edge_target[0] + batch.nodes as i64
+        );
     }
 }

@@ -46,7 +46,13 @@ impl Default for GraphConfig {
 #[derive(Clone, Debug, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct EnvSection {
+    /// Robots per episode: drawn uniformly from `agents..=agents_max`.
     pub agents: usize,
+    /// Largest team (defaults to `agents`: a fixed team size).
+    pub agents_max: usize,
+    /// Up to this many robots are lost per episode, at uniformly random times
+    /// (the paper trained without attrition; its resilience was zero-shot).
+    pub attrition_max: usize,
     pub speed_mps: f64,
     pub obs_radius_m: f64,
     pub comms: f64,
@@ -61,6 +67,8 @@ impl Default for EnvSection {
         let e = EnvConfig::default();
         EnvSection {
             agents: e.agents,
+            agents_max: 0,
+            attrition_max: 0,
             speed_mps: e.speed_mps,
             obs_radius_m: e.obs_radius_m,
             comms: e.comms,
@@ -218,6 +226,12 @@ impl TrainConfig {
         }
         if self.env.agents == 0 {
             return bad("env.agents", "must be at least 1");
+        }
+        if self.env.agents_max != 0 && self.env.agents_max < self.env.agents {
+            return bad(
+                "env.agents_max",
+                "must be at least env.agents (or 0 for a fixed team)",
+            );
         }
         if !(self.env.speed_mps > 0.0 && self.env.episode_s > 0.0) {
             return bad("env.speed_mps", "and env.episode_s must be positive");

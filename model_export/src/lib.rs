@@ -4,10 +4,14 @@
 //! - [`config`]: the training configuration (TOML);
 //! - [`env`]: the multi-agent training environment over the event-driven world;
 //! - [`model`]: the actor (graph network) and the critic;
-//! - [`mappo`]: advantages with variable time steps, and the PPO update.
+//! - [`mappo`]: advantages with variable time steps, and the PPO update;
+//! - [`rollout`]: running episodes with a policy, several in lock-step;
+//! - [`train`]: the training loop (learning curve, evaluation, checkpoints).
 
 pub mod batch;
 pub mod config;
 pub mod env;
 pub mod mappo;
 pub mod model;
+pub mod rollout;
+pub mod train;
