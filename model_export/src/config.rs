@@ -239,9 +239,8 @@ impl TrainConfig {
         if !(0.0..=1.0).contains(&self.env.comms) {
             return bad("env.comms", "must be a fraction between 0 and 1");
         }
-        if !(0.0 < self.ppo.gamma_per_s && self.ppo.gamma_per_s <= 1.0)
-            || !(0.0 < self.ppo.lambda_per_s && self.ppo.lambda_per_s <= 1.0)
-        {
+        let unit = |x: f64| 0.0 < x && x <= 1.0;
+        if !unit(self.ppo.gamma_per_s) || !unit(self.ppo.lambda_per_s) {
             return bad("ppo.gamma_per_s", "and ppo.lambda_per_s must be in (0, 1]");
         }
         if self.graphs.min_nodes < 2 || self.graphs.max_nodes < self.graphs.min_nodes {

@@ -5,6 +5,7 @@
 //! - [`env`]: the multi-agent training environment over the event-driven world;
 //! - [`model`]: the actor (graph network) and the critic;
 //! - [`mappo`]: advantages with variable time steps, and the PPO update;
+//! - [`plot`]: the learning curve as a PNG;
 //! - [`rollout`]: running episodes with a policy, several in lock-step;
 //! - [`train`]: the training loop (learning curve, evaluation, checkpoints).
 
@@ -13,5 +14,6 @@ pub mod config;
 pub mod env;
 pub mod mappo;
 pub mod model;
+pub mod plot;
 pub mod rollout;
 pub mod train;

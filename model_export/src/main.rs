@@ -1,7 +1,7 @@
 //! `model-export`: train MAGEC's policy, and evaluate a checkpoint on any
 //! `hil-sim` scenario.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Instant;
 
@@ -9,9 +9,11 @@ use clap::{Parser, Subcommand};
 use firmware_agent::strategy::StrategyKind;
 use hil_sim::cli::{ReportArgs, ScenarioArgs, report};
 use hil_sim::scenario::RunOutput;
+use indicatif::{ProgressBar, ProgressStyle};
 use model_export::config::TrainConfig;
 use model_export::env::EnvConfig;
 use model_export::mappo::Learner;
+use model_export::plot;
 use model_export::rollout::{self, Episode};
 use model_export::train::{LearnerPolicy, train};
 use rand::SeedableRng;
@@ -34,9 +36,12 @@ enum Command {
     Train {
         #[arg(long, value_name = "FILE")]
         config: PathBuf,
-        /// Output folder: progress.csv, checkpoint.safetensors.
+        /// Output folder: progress.csv, checkpoint.safetensors, learning_curve.png.
         #[arg(long, value_name = "DIR")]
         out: PathBuf,
+        /// Continue from this checkpoint's networks.
+        #[arg(long, value_name = "FILE")]
+        resume: Option<PathBuf>,
     },
     /// Run a checkpoint's actor greedily on a scenario (the flags and
     /// defaults of `hil-sim run`).
@@ -73,7 +78,11 @@ fn main() -> ExitCode {
         }
     };
     let result = match cli.command {
-        Command::Train { config, out } => run_train(&config, &out),
+        Command::Train {
+            config,
+            out,
+            resume,
+        } => run_train(&config, &out, resume.as_deref()),
         Command::Eval {
             checkpoint,
             scenario,
@@ -89,34 +98,41 @@ fn main() -> ExitCode {
     }
 }
 
-fn run_train(config: &std::path::Path, out: &std::path::Path) -> Result<(), String> {
+fn run_train(config: &Path, out: &Path, resume: Option<&Path>) -> Result<(), String> {
     let cfg = TrainConfig::load(&config.to_string_lossy()).map_err(|e| e.to_string())?;
     let started = Instant::now();
-    let total = cfg.updates;
-    let (_, rows) = train(&cfg, out, |row| {
-        let eval = if row.eval_avg_idleness_s.is_nan() {
-            String::new()
-        } else {
-            format!("  eval {:.1} s", row.eval_avg_idleness_s)
-        };
-        eprintln!(
-            "[{:>4}/{total}] {:>6.0} s  reward {:.3}  entropy {:.3}  kl {:.4}  {:.0} decisions/s{eval}",
-            row.update + 1,
-            started.elapsed().as_secs_f64(),
-            row.mean_reward,
-            row.entropy,
-            row.approx_kl,
-            row.decisions_per_s
-        );
+    let bar = ProgressBar::new(cfg.updates as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} updates  {msg}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let (_, rows) = train(&cfg, out, resume, |row| {
+        bar.inc(1);
+        bar.set_message(format!(
+            "reward {:.3} entropy {:.3} kl {:.4} {:.0} decisions/s",
+            row.mean_reward, row.entropy, row.approx_kl, row.decisions_per_s
+        ));
+        if row.eval_avg_idleness_s.is_finite() {
+            bar.println(format!(
+                "update {:>4}: greedy Cumberland evaluation {:.1} s",
+                row.update + 1,
+                row.eval_avg_idleness_s
+            ));
+        }
     })
     .map_err(|e| e.to_string())?;
+    bar.finish();
+    let curve = out.join("learning_curve.png");
+    if let Err(e) = plot::learning_curve(&rows, &curve) {
+        eprintln!("warning: no learning curve: {e}");
+    }
     let best = rows
         .iter()
         .map(|r| r.eval_avg_idleness_s)
-        .filter(|v| !v.is_nan())
+        .filter(|v| v.is_finite())
         .fold(f64::NAN, f64::min);
     eprintln!(
-        "trained {} updates in {:.0} s; best greedy Cumberland evaluation {best:.1} s; checkpoint in {}",
+        "trained {} updates in {:.0} s; best greedy Cumberland evaluation {best:.1} s; results in {}",
         rows.len(),
         started.elapsed().as_secs_f64(),
         out.display()

@@ -20,21 +20,24 @@
 //! `γ_s = 0.99826` instead of `0.99739`: both are approximations of a horizon
 //! of a few hundred seconds.
 //!
-//! # Choices where the reference is not followed
+//! # Choices, and where the reference is not followed
 //!
 //! - **Gradient clipping** is by the global norm over all of a network's
-//!   parameters (PyTorch's `clip_grad_norm_`, as the reference), written
-//!   here because burn's `GradientClipping::Norm` clips each tensor on its
-//!   own.
+//!   parameters, as the reference (PyTorch's `clip_grad_norm_`), actor and
+//!   critic separately. It is written here because burn's
+//!   `GradientClipping::Norm` clips each tensor on its own.
 //! - **Value normalisation** is updated once per [`Learner::update`] with all
-//!   the returns, before the epochs. The reference updated it in every
-//!   mini-batch of every epoch with the same returns, which only re-weights
-//!   the same data (and makes the targets drift between epochs).
+//!   the returns, before the epochs, so the targets stay fixed for the whole
+//!   update. The reference updated it in every mini-batch step with the same
+//!   returns; with β = 0.99999 that weights every batch by the same factor
+//!   (the number of steps), which gives practically the same statistics.
 //! - **A trajectory that ends without `done`** (cut short) is not
 //!   bootstrapped from a guess: its last transition is used only as the
 //!   bootstrap value `V(s_T)` of the one before it, and is not trained on.
-//! - **No active masks, no forced actions**: the environment asks an agent
-//!   only when it has a choice, so every sample is a real decision.
+//! - **No active masks, no forced mid-edge actions**: the environment asks
+//!   an agent only at a node. A decision with a single valid slot (a dead
+//!   end) has log-probability 0 and no policy gradient; it still trains the
+//!   critic.
 //! - The optimiser state is not saved in checkpoints: a loaded learner
 //!   starts with fresh Adam moments (enough to evaluate or fine-tune; bit
 //!   exact resumption would need it).
@@ -1248,6 +1251,62 @@ mod tests {
             assert!(row.iter().all(|&x| x <= p));
         }
         assert!(learner.act(&ObsBatch::new(), &mut rng, false).is_empty());
+    }
+
+    /// The whole loop on a contextual bandit: at a junction of Cumberland,
+    /// slot 1 pays 1 and the others 0. A few updates must make it the
+    /// likely choice (a sign error anywhere in the losses, the advantages or
+    /// the optimiser step would push it the other way).
+    #[test]
+    fn learns_a_bandit() {
+        let mut learner = Learner::with_configs(
+            ActorConfig::lean(),
+            CriticConfig::lean(),
+            PpoConfig {
+                actor_lr: 1e-3,
+                ..PpoConfig::lean()
+            },
+            4,
+            5,
+        )
+        .unwrap();
+        let obs = transitions(4, 1, 9)[0][0].obs.clone();
+        let valid = obs.action_mask.iter().filter(|&&m| m).count();
+        assert!(valid >= 3);
+        let state = vec![0.5f32; 4];
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        let p_target = |l: &Learner| {
+            let lp = log_softmax(l.actor().logits(&obs, &Device::flex()), 1)
+                .try_into_vec_as::<f32>()
+                .unwrap();
+            lp[1].exp()
+        };
+        let start = p_target(&learner);
+        assert!(start < 0.5, "{start}");
+        for _ in 0..15 {
+            let value = learner.values(std::slice::from_ref(&state))[0];
+            let trajectories: Vec<Vec<Transition>> = (0..32)
+                .map(|_| {
+                    let (action, log_prob) = learner.act(&obs, &mut rng, false)[0];
+                    vec![Transition {
+                        obs: obs.clone(),
+                        state: state.clone(),
+                        action,
+                        log_prob,
+                        value,
+                        reward: if action == 1 { 1.0 } else { 0.0 },
+                        dt: 10.0,
+                        done: true,
+                    }]
+                })
+                .collect();
+            learner.update(&trajectories);
+        }
+        let end = p_target(&learner);
+        assert!(end > 0.9, "p(slot 1) went from {start} to {end}");
+        // The critic learned the mean reward, ≈ p(slot 1) by now.
+        let v = learner.values(std::slice::from_ref(&state))[0];
+        assert!(v > 0.5 && v < 1.2, "value {v}");
     }
 
     #[test]

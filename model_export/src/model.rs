@@ -300,13 +300,12 @@ impl Init {
         let mut q: Vec<Vec<f64>> = Vec::with_capacity(cols);
         while q.len() < cols {
             let mut v: Vec<f64> = (0..rows).map(|_| self.normal()).collect();
-            for _ in 0..2 {
-                // Twice ("re-orthogonalisation") for accuracy.
-                for u in &q {
-                    let dot: f64 = u.iter().zip(&v).map(|(a, b)| a * b).sum();
-                    for (x, a) in v.iter_mut().zip(u) {
-                        *x -= dot * a;
-                    }
+            // Modified Gram–Schmidt: orthogonal to within ~1e-13 here, far
+            // below what an initialisation needs.
+            for u in &q {
+                let dot: f64 = u.iter().zip(&v).map(|(a, b)| a * b).sum();
+                for (x, a) in v.iter_mut().zip(u) {
+                    *x -= dot * a;
                 }
             }
             let norm = v.iter().map(|x| x * x).sum::<f64>().sqrt();
@@ -1091,7 +1090,7 @@ mod tests {
     #[test]
     fn orthogonal_init_is_orthogonal() {
         let mut init = Init::new(1);
-        for (d_in, d_out) in [(6, 4), (4, 6), (5, 5)] {
+        for (d_in, d_out) in [(6, 4), (4, 6), (5, 5), (64, 48)] {
             let w = init.orthogonal(d_in, d_out, 2.0);
             // Gram matrix over the shorter side = gain² · I.
             let (k, n) = (d_in.min(d_out), d_in.max(d_out));
@@ -1414,16 +1413,18 @@ mod tests {
         h.extend_from_slice(huge.as_bytes());
         h.extend_from_slice(&good[8 + n..]);
         cases.push(h);
-        // The wrong shapes: a paper actor's tensors under a lean config.
-        let paper = dir.join("paper.safetensors");
-        Actor::new(&ActorConfig::paper(), &dev)
-            .save(&paper)
-            .unwrap();
+        // The wrong shapes: a wider actor's tensors under the lean config.
+        let wide = ActorConfig {
+            hidden: 48,
+            ..ActorConfig::lean()
+        };
+        let paper = dir.join("wide.safetensors");
+        Actor::new(&wide, &dev).save(&paper).unwrap();
         let p = std::fs::read(&paper).unwrap();
         let pn = u64::from_le_bytes(p[..8].try_into().unwrap()) as usize;
         let ptext = String::from_utf8_lossy(&p[8..8 + pn]).into_owned();
         let lean_json = to_json(&ActorConfig::lean()).replace('"', "\\\"");
-        let paper_json = to_json(&ActorConfig::paper()).replace('"', "\\\"");
+        let paper_json = to_json(&wide).replace('"', "\\\"");
         let swapped = ptext.replace(&paper_json, &lean_json);
         assert_ne!(swapped, ptext);
         // Same length header keeps the offsets right only if padded.

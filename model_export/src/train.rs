@@ -119,7 +119,7 @@ pub fn training_graph(cfg: &TrainConfig, index: usize) -> Result<Map, TrainError
     let m = match g.kind {
         GraphKind::Lattice => lattice(),
         GraphKind::Random => random(),
-        GraphKind::Mixed if which % 2 == 0 => lattice(),
+        GraphKind::Mixed if which.is_multiple_of(2) => lattice(),
         GraphKind::Mixed => random(),
     };
     m.map_err(|e| TrainError::Graph(e.to_string()))
@@ -177,11 +177,15 @@ pub fn evaluate_on_cumberland(
     Ok(r.summaries[0].idleness.avg_idleness_s)
 }
 
-/// Trains as `cfg` says, writing `out/progress.csv` and `out/checkpoint*`.
-/// `on_update` sees every row (progress display).
+/// Trains as `cfg` says, writing `out/progress.csv` and
+/// `out/checkpoint.safetensors`; with `resume`, starts from that checkpoint's
+/// networks and value normaliser (fresh optimiser moments; episodes continue
+/// the seeded sequence from the checkpoint's update count, if the config is
+/// the same). `on_update` sees every row (progress display).
 pub fn train(
     cfg: &TrainConfig,
     out: &Path,
+    resume: Option<&Path>,
     mut on_update: impl FnMut(&UpdateRow),
 ) -> Result<(Learner, Vec<UpdateRow>), TrainError> {
     let io = |path: &Path| {
@@ -190,7 +194,10 @@ pub fn train(
     };
     std::fs::create_dir_all(out).map_err(io(out))?;
     let env = cfg.env.env_config();
-    let mut learner = Learner::from_config(cfg, env.state_dim())?;
+    let mut learner = match resume {
+        Some(path) => Learner::load(path)?,
+        None => Learner::from_config(cfg, env.state_dim())?,
+    };
     let csv_path = out.join("progress.csv");
     let mut csv = std::fs::File::create(&csv_path).map_err(io(&csv_path))?;
     writeln!(csv, "{CSV_HEADER}").map_err(io(&csv_path))?;

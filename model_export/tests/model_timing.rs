@@ -18,6 +18,15 @@ use model_export::model::{Actor, ActorConfig, parameter_count};
 
 /// `graphs` Cumberland observations, each with 5 peers (6 robots).
 fn batch(graphs: usize) -> ObsBatch {
+    let mut batch = ObsBatch::new();
+    for single in observations(graphs) {
+        batch.extend(&single);
+    }
+    batch
+}
+
+/// The same observations, one graph each.
+fn observations(graphs: usize) -> Vec<ObsBatch> {
     let m = shipped("cumberland").unwrap();
     let n = m.node_count();
     let mut b = Belief::new(n);
@@ -26,7 +35,7 @@ fn batch(graphs: usize) -> ObsBatch {
     }
     let mut o = Observation::new(ObservationLimits::default());
     let observable: Vec<bool> = (0..n).map(|u| u % 3 != 0).collect();
-    let mut batch = ObsBatch::new();
+    let mut out = Vec::new();
     for g in 0..graphs {
         let peers: Vec<KnownAgent> = (1..6)
             .map(|k| KnownAgent {
@@ -36,9 +45,11 @@ fn batch(graphs: usize) -> ObsBatch {
             .collect();
         o.build(&m, &b, 30.0, (g % n) as u16, &observable, &peers)
             .unwrap();
-        batch.push(&o);
+        let mut single = ObsBatch::new();
+        single.push(&o);
+        out.push(single);
     }
-    batch
+    out
 }
 
 fn time(label: &str, config: &ActorConfig, graphs: usize, reps: usize) {
@@ -90,4 +101,39 @@ fn actor_forward_backward_timing() {
     time("lean", &ActorConfig::lean(), 200, 7);
     time("lean, 1 graph", &ActorConfig::lean(), 1, 20);
     time("paper", &ActorConfig::paper(), 200, 3);
+}
+
+/// One lean PPO update (8 epochs × 2 mini-batches) on 1 000 Cumberland
+/// decisions of 6 robots, in 10 trajectories.
+#[test]
+#[ignore]
+fn lean_update_timing() {
+    use model_export::mappo::{Learner, Transition};
+    use model_export::model::Preset;
+    let state_dim = 2401;
+    let mut learner = Learner::new(Preset::Lean, state_dim, 1);
+    let mut trajectories = vec![Vec::new(); 10];
+    for (g, obs) in observations(1000).into_iter().enumerate() {
+        trajectories[g % 10].push(Transition {
+            obs,
+            state: vec![0.1; state_dim],
+            action: 0,
+            log_prob: -1.0,
+            value: 0.0,
+            reward: 1.0,
+            dt: 10.0,
+            done: false,
+        });
+    }
+    for t in &mut trajectories {
+        t.last_mut().unwrap().done = true;
+    }
+    let t0 = Instant::now();
+    let stats = learner.update(&trajectories);
+    println!(
+        "lean update: {} samples, {} steps in {:.2} s ({stats:?})",
+        stats.samples,
+        stats.steps,
+        t0.elapsed().as_secs_f64()
+    );
 }
