@@ -52,6 +52,9 @@ enum Command {
             default_value = "models/magec-lean.safetensors"
         )]
         checkpoint: PathBuf,
+        /// Sample actions from the policy (seeded by --seed) instead of taking the most likely.
+        #[arg(long)]
+        sample: bool,
         #[command(flatten)]
         scenario: ScenarioArgs,
         #[command(flatten)]
@@ -85,9 +88,10 @@ fn main() -> ExitCode {
         } => run_train(&config, &out, resume.as_deref()),
         Command::Eval {
             checkpoint,
+            sample,
             scenario,
             report,
-        } => run_eval(&checkpoint, &scenario, &report),
+        } => run_eval(&checkpoint, !sample, &scenario, &report),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -113,11 +117,17 @@ fn run_train(config: &Path, out: &Path, resume: Option<&Path>) -> Result<(), Str
             row.mean_reward, row.entropy, row.approx_kl, row.decisions_per_s
         ));
         if row.eval_avg_idleness_s.is_finite() {
-            bar.println(format!(
+            let line = format!(
                 "update {:>4}: greedy Cumberland evaluation {:.1} s",
                 row.update + 1,
                 row.eval_avg_idleness_s
-            ));
+            );
+            // A hidden bar (stderr is no terminal, e.g. a log) prints nothing.
+            if bar.is_hidden() {
+                eprintln!("{line}")
+            } else {
+                bar.println(line)
+            }
         }
     })
     .map_err(|e| e.to_string())?;
@@ -141,7 +151,8 @@ fn run_train(config: &Path, out: &Path, resume: Option<&Path>) -> Result<(), Str
 }
 
 fn run_eval(
-    checkpoint: &std::path::Path,
+    checkpoint: &Path,
+    greedy: bool,
     args: &ScenarioArgs,
     report_args: &ReportArgs,
 ) -> Result<(), String> {
@@ -173,7 +184,7 @@ fn run_eval(
         learner: &learner,
         rng: ChaCha8Rng::seed_from_u64(scenario.seed),
     };
-    let mut r = rollout::run(&[episode], &mut policy, true, false).map_err(|e| e.to_string())?;
+    let mut r = rollout::run(&[episode], &mut policy, greedy, false).map_err(|e| e.to_string())?;
     let out = RunOutput {
         summary: r.summaries.remove(0),
         map: m.name().to_string(),

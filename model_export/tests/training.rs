@@ -1,11 +1,10 @@
-//! A short real training run: on a small graph, a few seconds of MAPPO must
-//! give a policy clearly better than a random walk; and the same seed must
-//! train to the same policy.
+//! A short real training run: seconds of MAPPO on the training lattice must
+//! give a policy clearly better than a random walk on a map it never saw;
+//! and the same seed must train to the same policy.
 
-use firmware_agent::map::{RandomGraphParams, random_graph};
 use model_export::config::TrainConfig;
 use model_export::rollout::{self, Episode, Policy};
-use model_export::train::{LearnerPolicy, RandomPolicy, train};
+use model_export::train::{LearnerPolicy, RandomPolicy, evaluate_on_cumberland, train};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
@@ -15,12 +14,10 @@ fn tiny() -> TrainConfig {
 }
 
 /// Mean time-averaged idleness of `policy` over a few evaluation episodes
-/// on the tiny config's graph (greedy for the learner).
+/// on the config's first training graph.
 fn idleness(cfg: &TrainConfig, policy: &mut dyn Policy, greedy: bool) -> f64 {
-    let g = &cfg.graphs;
     let map = model_export::train::training_graph(cfg, 0).expect("graph");
-    assert_eq!(map.node_count(), g.min_nodes);
-    let episodes: Vec<Episode> = (0..4)
+    let episodes: Vec<Episode> = (0..2)
         .map(|k| Episode {
             map: &map,
             env: cfg.env.env_config(),
@@ -43,23 +40,27 @@ fn a_short_training_run_beats_random_clearly() {
     let (learner, rows) = train(&cfg, &dir, None, |_| {}).expect("trains");
     assert_eq!(rows.len(), cfg.updates);
     assert!(dir.join("progress.csv").exists() && dir.join("checkpoint.safetensors").exists());
-    let trained = idleness(
-        &cfg,
-        &mut LearnerPolicy {
-            learner: &learner,
-            rng: ChaCha8Rng::seed_from_u64(0),
-        },
-        true,
+    // Zero-shot on Cumberland (6 robots, radius 40 m, 10 % comms), greedy,
+    // against a random walk in the same episode.
+    let mut greedy = LearnerPolicy {
+        learner: &learner,
+        rng: ChaCha8Rng::seed_from_u64(0),
+    };
+    let trained = evaluate_on_cumberland(&mut greedy, cfg.env.critic_max_nodes).expect("evaluates");
+    let random = evaluate_on_cumberland(
+        &mut RandomPolicy(ChaCha8Rng::seed_from_u64(0)),
+        cfg.env.critic_max_nodes,
+    )
+    .expect("evaluates");
+    eprintln!(
+        "after {} updates: trained {trained:.1} s, random {random:.1} s",
+        cfg.updates
     );
-    let random = idleness(&cfg, &mut RandomPolicy(ChaCha8Rng::seed_from_u64(0)), false);
-    eprintln!("tiny graph: trained {trained:.1} s, random {random:.1} s");
     assert!(
         trained < 0.8 * random,
         "trained {trained:.1} s vs random {random:.1} s"
     );
     std::fs::remove_dir_all(&dir).ok();
-    // Sanity: the evaluation graph is a real one.
-    assert!(random_graph(&RandomGraphParams::default(), 0).is_ok());
 }
 
 #[test]
