@@ -157,8 +157,7 @@ fn run_eval(
     report_args: &ReportArgs,
 ) -> Result<(), String> {
     let started = Instant::now();
-    let learner =
-        Learner::load(checkpoint).map_err(|e| format!("{}: {e}", checkpoint.display()))?;
+    let learner = Learner::load(checkpoint).map_err(|e| e.to_string())?;
     // The scenario machinery places the robots and sets up the faults; its
     // strategy is not used (the report names `magec`).
     let scenario = args.scenario(StrategyKind::Cyclic);
