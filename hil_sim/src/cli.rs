@@ -88,6 +88,29 @@ fn parse_start(s: &str) -> Result<StartMode, String> {
     }
 }
 
+/// Parses the command line. `--help` and `--version` print and give
+/// success; a bad command line prints one clear line (clap's first, which
+/// names the flag and the problem) and gives exit code 2.
+pub fn parse_args<C: clap::Parser>() -> Result<C, std::process::ExitCode> {
+    match C::try_parse() {
+        Ok(c) => Ok(c),
+        Err(e) if !e.use_stderr() => {
+            print!("{e}");
+            Err(std::process::ExitCode::SUCCESS)
+        }
+        Err(e) => {
+            let text = e.render().to_string();
+            eprintln!(
+                "{}",
+                text.lines()
+                    .find(|l| !l.trim().is_empty())
+                    .unwrap_or("invalid arguments")
+            );
+            Err(std::process::ExitCode::from(2))
+        }
+    }
+}
+
 /// Where and how to report a run.
 #[derive(clap::Args, Clone, Debug)]
 pub struct ReportArgs {

@@ -8,13 +8,11 @@ use std::time::Instant;
 use clap::{Parser, Subcommand};
 use firmware_agent::strategy::StrategyKind;
 use hil_sim::cli::{ReportArgs, ScenarioArgs, report};
-use hil_sim::scenario::RunOutput;
 use indicatif::{ProgressBar, ProgressStyle};
 use model_export::config::TrainConfig;
-use model_export::env::EnvConfig;
 use model_export::mappo::Learner;
 use model_export::plot;
-use model_export::rollout::{self, Episode};
+use model_export::rollout;
 use model_export::train::{LearnerPolicy, train};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -63,22 +61,9 @@ enum Command {
 }
 
 fn main() -> ExitCode {
-    let cli = match Cli::try_parse() {
+    let cli: Cli = match hil_sim::cli::parse_args() {
         Ok(cli) => cli,
-        Err(e) if !e.use_stderr() => {
-            print!("{e}");
-            return ExitCode::SUCCESS;
-        }
-        Err(e) => {
-            let text = e.render().to_string();
-            eprintln!(
-                "{}",
-                text.lines()
-                    .find(|l| !l.trim().is_empty())
-                    .unwrap_or("invalid arguments")
-            );
-            return ExitCode::from(2);
-        }
+        Err(code) => return code,
     };
     let result = match cli.command {
         Command::Train {
@@ -156,41 +141,13 @@ fn run_eval(
     args: &ScenarioArgs,
     report_args: &ReportArgs,
 ) -> Result<(), String> {
-    let started = Instant::now();
     let learner = Learner::load(checkpoint).map_err(|e| e.to_string())?;
-    // The scenario machinery places the robots and sets up the faults; its
-    // strategy is not used (the report names `magec`).
     let scenario = args.scenario(StrategyKind::Cyclic);
-    let (m, _, starts) = scenario.prepare().map_err(|e| e.to_string())?;
-    let env = EnvConfig {
-        agents: scenario.agents,
-        speed_mps: scenario.speed_mps,
-        obs_radius_m: scenario.obs_radius_m,
-        comms: scenario.comms,
-        episode_s: scenario.duration_s,
-        attrition_s: scenario.attrition_s.clone(),
-        // Only the actor acts in evaluation; the critic's state just has to fit.
-        critic_max_nodes: m.node_count(),
-        ..EnvConfig::default()
-    };
-    let episode = Episode {
-        map: &m,
-        env,
-        seed: scenario.seed,
-        world: Some((scenario.world_config(report_args.out.is_some()), starts)),
-    };
     let mut policy = LearnerPolicy {
         learner: &learner,
         rng: ChaCha8Rng::seed_from_u64(scenario.seed),
     };
-    let mut r = rollout::run(&[episode], &mut policy, greedy, false).map_err(|e| e.to_string())?;
-    let out = RunOutput {
-        summary: r.summaries.remove(0),
-        map: m.name().to_string(),
-        strategy: "magec".into(),
-        seed: scenario.seed,
-        wall_s: started.elapsed().as_secs_f64(),
-        series: r.series.remove(0),
-    };
+    let out = rollout::run_scenario(&scenario, &mut policy, greedy, report_args.out.is_some())
+        .map_err(|e| e.to_string())?;
     report(&scenario, &out, report_args)
 }

@@ -2,7 +2,10 @@
 //! that the decisions pending across them go through the network as one
 //! batch. Used to collect training data and to evaluate greedily.
 
+use std::time::Instant;
+
 use firmware_agent::map::Map;
+use hil_sim::scenario::{RunOutput, Scenario, ScenarioError};
 use hil_sim::world::{Start, WorldConfig, WorldSummary};
 
 use crate::batch::ObsBatch;
@@ -129,6 +132,55 @@ pub fn run(
         summaries,
         series,
         decisions,
+    })
+}
+
+/// Why a scenario could not be evaluated.
+#[derive(Debug, thiserror::Error)]
+pub enum EvalError {
+    #[error(transparent)]
+    Scenario(#[from] ScenarioError),
+    #[error(transparent)]
+    Env(#[from] EnvError),
+}
+
+/// Runs `policy` on a `hil-sim` scenario — its map, start positions and
+/// faults (the scenario's strategy is not used) — and reports it like
+/// `hil-sim run`, under the name `magec`. This is how a trained policy is
+/// evaluated.
+pub fn run_scenario(
+    scenario: &Scenario,
+    policy: &mut dyn Policy,
+    greedy: bool,
+    record_series: bool,
+) -> Result<RunOutput, EvalError> {
+    let started = Instant::now();
+    let (map, _, starts) = scenario.prepare()?;
+    let env = EnvConfig {
+        agents: scenario.agents,
+        speed_mps: scenario.speed_mps,
+        obs_radius_m: scenario.obs_radius_m,
+        comms: scenario.comms,
+        episode_s: scenario.duration_s,
+        attrition_s: scenario.attrition_s.clone(),
+        // Only the actor acts here; the critic's state just has to fit.
+        critic_max_nodes: map.node_count(),
+        ..EnvConfig::default()
+    };
+    let episode = Episode {
+        map: &map,
+        env,
+        seed: scenario.seed,
+        world: Some((scenario.world_config(record_series), starts)),
+    };
+    let mut r = run(&[episode], policy, greedy, false)?;
+    Ok(RunOutput {
+        summary: r.summaries.remove(0),
+        map: map.name().to_string(),
+        strategy: "magec".into(),
+        seed: scenario.seed,
+        wall_s: started.elapsed().as_secs_f64(),
+        series: r.series.remove(0),
     })
 }
 

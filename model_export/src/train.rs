@@ -31,6 +31,8 @@ pub enum TrainError {
     #[error(transparent)]
     Env(#[from] crate::env::EnvError),
     #[error(transparent)]
+    Eval(#[from] crate::rollout::EvalError),
+    #[error(transparent)]
     Learner(#[from] crate::mappo::LearnerError),
     #[error(transparent)]
     Checkpoint(#[from] crate::model::CheckpointError),
@@ -146,35 +148,13 @@ fn episode_env(cfg: &TrainConfig, base: &EnvConfig, seed: u64) -> EnvConfig {
 
 /// The evaluation the learning curve tracks: Cumberland, 6 robots, 0.52 m/s,
 /// 1800 s, radius 40 m, 10 % comms, no attrition, greedy, seed 0.
-pub fn evaluate_on_cumberland(
-    policy: &mut dyn Policy,
-    critic_max_nodes: usize,
-) -> Result<f64, TrainError> {
-    let m = map::shipped("cumberland").expect("shipped");
+pub fn evaluate_on_cumberland(policy: &mut dyn Policy) -> Result<f64, TrainError> {
     let scenario = hil_sim::scenario::Scenario {
         attrition_s: vec![],
         ..hil_sim::scenario::Scenario::default()
     };
-    let (_, _, starts) = scenario
-        .prepare()
-        .map_err(|e| TrainError::Graph(e.to_string()))?;
-    let env = EnvConfig {
-        agents: scenario.agents,
-        speed_mps: scenario.speed_mps,
-        obs_radius_m: scenario.obs_radius_m,
-        comms: scenario.comms,
-        episode_s: scenario.duration_s,
-        critic_max_nodes,
-        ..EnvConfig::default()
-    };
-    let episode = Episode {
-        map: &m,
-        env,
-        seed: 0,
-        world: Some((scenario.world_config(false), starts)),
-    };
-    let r = rollout::run(&[episode], policy, true, false)?;
-    Ok(r.summaries[0].idleness.avg_idleness_s)
+    let out = rollout::run_scenario(&scenario, policy, true, false)?;
+    Ok(out.summary.idleness.avg_idleness_s)
 }
 
 /// Trains as `cfg` says, writing `out/progress.csv` and
@@ -242,7 +222,7 @@ pub fn train(
                 learner: &learner,
                 rng: ChaCha8Rng::seed_from_u64(0),
             };
-            let avg = evaluate_on_cumberland(&mut greedy, env.critic_max_nodes)?;
+            let avg = evaluate_on_cumberland(&mut greedy)?;
             let path = out.join("checkpoint.safetensors");
             learner.save(&path)?;
             avg

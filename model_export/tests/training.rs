@@ -46,12 +46,9 @@ fn a_short_training_run_beats_random_clearly() {
         learner: &learner,
         rng: ChaCha8Rng::seed_from_u64(0),
     };
-    let trained = evaluate_on_cumberland(&mut greedy, cfg.env.critic_max_nodes).expect("evaluates");
-    let random = evaluate_on_cumberland(
-        &mut RandomPolicy(ChaCha8Rng::seed_from_u64(0)),
-        cfg.env.critic_max_nodes,
-    )
-    .expect("evaluates");
+    let trained = evaluate_on_cumberland(&mut greedy).expect("evaluates");
+    let random =
+        evaluate_on_cumberland(&mut RandomPolicy(ChaCha8Rng::seed_from_u64(0))).expect("evaluates");
     eprintln!(
         "after {} updates: trained {trained:.1} s, random {random:.1} s",
         cfg.updates
