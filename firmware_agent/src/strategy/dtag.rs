@@ -180,11 +180,7 @@ pub struct DtaGreedy {
 impl DtaGreedy {
     pub fn new(map: &Map, plan: &FleetPlan, agent: AgentId) -> DtaGreedy {
         let n = map.node_count();
-        let origin = plan
-            .origins
-            .get(agent as usize)
-            .copied()
-            .filter(|&o| (o as usize) < n);
+        let origin = plan.origin(agent, map);
         let gi = GlobalIdleness::new(n, INITIAL_IDLENESS_S);
         let mut s = DtaGreedy {
             me: agent,

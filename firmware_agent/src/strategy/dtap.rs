@@ -136,12 +136,7 @@ pub struct DtaAuction {
 impl DtaAuction {
     pub fn new(map: &Map, plan: &FleetPlan, agent: AgentId) -> DtaAuction {
         let n = map.node_count();
-        let origin = plan
-            .origins
-            .get(agent as usize)
-            .copied()
-            .filter(|&o| (o as usize) < n)
-            .unwrap_or(0);
+        let origin = plan.origin(agent, map).unwrap_or(0);
         let gi = GlobalIdleness::new(n, 2.0 * n as f64);
         DtaAuction {
             me: agent,

@@ -9,7 +9,7 @@
 use proto::NodeId;
 use rand_chacha::ChaCha8Rng;
 
-use super::{Context, Strategy, argmax_random_tie};
+use super::{Context, Strategy, argmax_random_tie, heuristic_score};
 
 pub struct HeuristicConscientiousReactive {
     rng: ChaCha8Rng,
@@ -35,17 +35,10 @@ impl Strategy for HeuristicConscientiousReactive {
             .map(|&u| ctx.belief.idleness(u, ctx.now))
             .fold(0.0, f64::max);
         let scores = neighbours.iter().zip(lengths).map(|(&u, &c)| {
-            let dist = if c_max > 0.0 {
-                (c_max - c as f64) / c_max
-            } else {
-                0.0
-            };
-            let idle = if i_max > 0.0 {
-                ctx.belief.idleness(u, ctx.now) / i_max
-            } else {
-                0.0
-            };
-            (u, dist + idle)
+            (
+                u,
+                heuristic_score(c as f64, c_max, ctx.belief.idleness(u, ctx.now), i_max),
+            )
         });
         argmax_random_tie(&mut self.rng, scores).unwrap_or(ctx.node)
     }

@@ -18,7 +18,7 @@ use std::collections::BinaryHeap;
 use proto::NodeId;
 use rand_chacha::ChaCha8Rng;
 
-use super::{Context, Strategy, argmax_random_tie};
+use super::{Context, Strategy, argmax_random_tie, heuristic_score};
 use crate::map::Map;
 
 pub struct HeuristicPathfinderCognitive {
@@ -130,17 +130,11 @@ impl Strategy for HeuristicPathfinderCognitive {
             .map(|u| ctx.belief.idleness(u, ctx.now))
             .fold(0.0, f64::max);
         let scores = (0..n).filter(|&u| u != v).map(|u| {
-            let dist = if d_max > 0.0 {
-                (d_max - ctx.map.distance(v, u) as f64) / d_max
-            } else {
-                0.0
-            };
-            let idle = if i_max > 0.0 {
-                ctx.belief.idleness(u, ctx.now) / i_max
-            } else {
-                0.0
-            };
-            (u, dist + idle)
+            let d = ctx.map.distance(v, u) as f64;
+            (
+                u,
+                heuristic_score(d, d_max, ctx.belief.idleness(u, ctx.now), i_max),
+            )
         });
         let Some(goal) = argmax_random_tie(&mut self.rng, scores) else {
             return v;

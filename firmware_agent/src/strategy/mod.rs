@@ -228,6 +228,14 @@ impl FleetPlan {
     pub fn fleet_size(&self) -> usize {
         self.origins.len()
     }
+
+    /// Start node of robot `agent`, if the plan has one on `map`.
+    pub fn origin(&self, agent: AgentId, map: &Map) -> Option<NodeId> {
+        self.origins
+            .get(agent as usize)
+            .copied()
+            .filter(|&o| (o as usize) < map.node_count())
+    }
 }
 
 /// Builds the strategy of robot `agent`. `seed` drives its tie-breaking.
@@ -253,6 +261,19 @@ pub fn build(
         StrategyKind::Dtap => Box::new(DtaAuction::new(map, plan, agent)),
         StrategyKind::Ahpa => Box::new(Ahpa::new(map, plan, agent)),
     }
+}
+
+/// The heuristic conscientious score of HCR and HPCC: nearness and idleness,
+/// each scaled by its maximum, `(d_max − d)/d_max + I/I_max` (a term is 0
+/// when its maximum is 0).
+pub(crate) fn heuristic_score(distance: f64, d_max: f64, idleness: f64, i_max: f64) -> f64 {
+    let near = if d_max > 0.0 {
+        (d_max - distance) / d_max
+    } else {
+        0.0
+    };
+    let idle = if i_max > 0.0 { idleness / i_max } else { 0.0 };
+    near + idle
 }
 
 /// Argmax with a uniformly random choice among ties (reservoir sampling: no
