@@ -4,11 +4,13 @@
 //! - [`tour`]: the shortest closed walk through every node (for `cyclic`);
 //! - [`belief`]: what one agent believes about node idleness;
 //! - [`observation`]: the learned policy's input contract;
-//! - [`strategy`]: the decision rules, one trait for all.
+//! - [`strategy`]: the decision rules, one trait for all;
+//! - [`policy`]: the learned actor (ONNX) run by tract.
 
 pub mod belief;
 pub mod map;
 pub mod observation;
+pub mod policy;
 pub mod strategy;
 pub mod tour;
 

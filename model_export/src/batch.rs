@@ -6,7 +6,7 @@ use firmware_agent::map::MAX_DEGREE;
 use firmware_agent::observation::{EDGE_FEATURES, NODE_FEATURES, Observation};
 
 /// Observations of `graphs` decisions, concatenated.
-#[derive(Clone, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct ObsBatch {
     pub graphs: usize,
     /// Total rows (all graphs).

@@ -2,6 +2,7 @@
 //!
 //! - [`batch`]: observations gathered into one batch of graphs for the actor;
 //! - [`config`]: the training configuration (TOML);
+//! - [`export`]: the actor as ONNX (f32 and int8) for the onboard runtime;
 //! - [`env`]: the multi-agent training environment over the event-driven world;
 //! - [`model`]: the actor (graph network) and the critic;
 //! - [`mappo`]: advantages with variable time steps, and the PPO update;
@@ -12,6 +13,7 @@
 pub mod batch;
 pub mod config;
 pub mod env;
+pub mod export;
 pub mod mappo;
 pub mod model;
 pub mod plot;

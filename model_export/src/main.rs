@@ -10,6 +10,7 @@ use firmware_agent::strategy::StrategyKind;
 use hil_sim::cli::{ReportArgs, ScenarioArgs, report};
 use indicatif::{ProgressBar, ProgressStyle};
 use model_export::config::TrainConfig;
+use model_export::export::{self, record};
 use model_export::mappo::Learner;
 use model_export::plot;
 use model_export::rollout;
@@ -41,6 +42,53 @@ enum Command {
         #[arg(long, value_name = "FILE")]
         resume: Option<PathBuf>,
     },
+    /// Write a checkpoint's actor as ONNX for the onboard runtime (f32, or
+    /// int8 with activation scales calibrated on recorded observations).
+    Export {
+        #[arg(
+            long,
+            value_name = "FILE",
+            default_value = "models/magec-lean.safetensors"
+        )]
+        checkpoint: PathBuf,
+        /// The ONNX file to write.
+        #[arg(long, value_name = "FILE")]
+        out: PathBuf,
+        /// int8 products (MatMulInteger) instead of f32.
+        #[arg(long)]
+        int8: bool,
+        /// Observations to calibrate on (`model-export record`); by default
+        /// they are recorded now with --calibration-seed.
+        #[arg(long, value_name = "FILE")]
+        calibration: Option<PathBuf>,
+        /// Seed of the calibration patrols recorded when --calibration is not given.
+        #[arg(long, default_value_t = 0)]
+        calibration_seed: u64,
+        /// Observations per map recorded for calibration.
+        #[arg(long, default_value_t = 1000)]
+        calibration_decisions: usize,
+        /// The command that trained the checkpoint (written into the file's metadata).
+        #[arg(long, default_value = "not recorded")]
+        training_command: String,
+    },
+    /// Record observations from simulated patrols (Cumberland headline
+    /// scenario and a training lattice) for calibration and parity checks.
+    Record {
+        #[arg(
+            long,
+            value_name = "FILE",
+            default_value = "models/magec-lean.safetensors"
+        )]
+        checkpoint: PathBuf,
+        /// JSON file to write.
+        #[arg(long, value_name = "FILE")]
+        out: PathBuf,
+        /// Observations per map.
+        #[arg(long, default_value_t = 1000)]
+        decisions: usize,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+    },
     /// Run a checkpoint's actor greedily on a scenario (the flags and
     /// defaults of `hil-sim run`).
     Eval {
@@ -71,6 +119,29 @@ fn main() -> ExitCode {
             out,
             resume,
         } => run_train(&config, &out, resume.as_deref()),
+        Command::Export {
+            checkpoint,
+            out,
+            int8,
+            calibration,
+            calibration_seed,
+            calibration_decisions,
+            training_command,
+        } => run_export(&ExportArgs {
+            checkpoint,
+            out,
+            int8,
+            calibration,
+            calibration_seed,
+            calibration_decisions,
+            training_command,
+        }),
+        Command::Record {
+            checkpoint,
+            out,
+            decisions,
+            seed,
+        } => run_record(&checkpoint, &out, decisions, seed),
         Command::Eval {
             checkpoint,
             sample,
@@ -150,4 +221,70 @@ fn run_eval(
     let out = rollout::run_scenario(&scenario, &mut policy, greedy, report_args.out.is_some())
         .map_err(|e| e.to_string())?;
     report(&scenario, &out, report_args)
+}
+
+struct ExportArgs {
+    checkpoint: PathBuf,
+    out: PathBuf,
+    int8: bool,
+    calibration: Option<PathBuf>,
+    calibration_seed: u64,
+    calibration_decisions: usize,
+    training_command: String,
+}
+
+fn run_export(a: &ExportArgs) -> Result<(), String> {
+    let learner = Learner::load(&a.checkpoint).map_err(|e| e.to_string())?;
+    let bytes = std::fs::read(&a.checkpoint)
+        .map_err(|e| format!("{}: {e}", a.checkpoint.display()))?;
+    let provenance = export::Provenance {
+        checkpoint_sha256: export::sha256_hex(&bytes),
+        training_command: a.training_command.clone(),
+        export_command: std::env::args().collect::<Vec<_>>().join(" "),
+    };
+    let recordings = match &a.calibration {
+        Some(path) => record::load(path).map_err(|e| e.to_string())?,
+        None if a.int8 => record::record(&learner, a.calibration_decisions, a.calibration_seed)
+            .map_err(|e| e.to_string())?,
+        None => Vec::new(),
+    };
+    let actor = learner.actor();
+    let onnx = if a.int8 {
+        let source = match &a.calibration {
+            Some(path) => format!("file {}", path.display()),
+            None => format!(
+                "model-export record --decisions {} --seed {}",
+                a.calibration_decisions, a.calibration_seed
+            ),
+        };
+        let observations = record::all_observations(&recordings);
+        let description = format!(
+            "{} observations ({}); activation min/max",
+            observations.len(),
+            source
+        );
+        let calibration =
+            export::quantise::calibrate(actor, &observations, description).map_err(|e| e.to_string())?;
+        export::export_int8(actor, &calibration, &provenance).map_err(|e| e.to_string())?
+    } else {
+        export::export_f32(actor, &provenance).map_err(|e| e.to_string())?
+    };
+    std::fs::write(&a.out, &onnx).map_err(|e| format!("{}: {e}", a.out.display()))?;
+    eprintln!("wrote {} ({} bytes)", a.out.display(), onnx.len());
+    if !recordings.is_empty() {
+        let report = export::parity::check(actor, &onnx, &recordings).map_err(|e| e.to_string())?;
+        eprintln!("{report}");
+    }
+    Ok(())
+}
+
+fn run_record(checkpoint: &Path, out: &Path, decisions: usize, seed: u64) -> Result<(), String> {
+    let learner = Learner::load(checkpoint).map_err(|e| e.to_string())?;
+    let recordings = record::record(&learner, decisions, seed).map_err(|e| e.to_string())?;
+    record::save(&recordings, out).map_err(|e| e.to_string())?;
+    for r in &recordings {
+        eprintln!("{}: {} observations", r.map.name(), r.observations.len());
+    }
+    eprintln!("wrote {}", out.display());
+    Ok(())
 }

@@ -91,6 +91,9 @@ use crate::batch::ObsBatch;
 /// in f32, so a masked slot has probability 0.
 pub const MASKED_LOGIT: f32 = -1e9;
 
+/// LayerNorm's ε (burn's default, written here so the exporter uses the same).
+pub const LAYER_NORM_EPSILON: f64 = 1e-5;
+
 /// Seed used by the constructors that take none.
 pub const DEFAULT_SEED: u64 = 0;
 
@@ -443,7 +446,9 @@ impl NormBlock {
     fn new(init: &mut Init, d_in: usize, d_out: usize, device: &Device) -> NormBlock {
         NormBlock {
             linear: linear_orthogonal(init, d_in, d_out, std::f64::consts::SQRT_2, device),
-            norm: LayerNormConfig::new(d_out).init(device),
+            norm: LayerNormConfig::new(d_out)
+                .with_epsilon(LAYER_NORM_EPSILON)
+                .init(device),
         }
     }
 

@@ -1,0 +1,65 @@
+//! The exported actor's file contract, shared by the exporter
+//! (`model_export::export`) and the runtime: tensor names, their order and
+//! element types, and the metadata keys an actor file must carry.
+//!
+//! Shapes (symbols are dynamic in the file; the runtime binds them once):
+//!
+//! | input | type | shape |
+//! |---|---|---|
+//! | `node_features` | f32 | `[N, NODE_FEATURES]` |
+//! | `edge_features` | f32 | `[E, EDGE_FEATURES]` |
+//! | `edge_source` | i64 | `[E]` (rows of `node_features`) |
+//! | `edge_target` | i64 | `[E]` |
+//! | `action_rows` | i64 | `[G, MAX_DEGREE]` (rows of the action targets) |
+//! | `action_mask` | bool | `[G, MAX_DEGREE]` |
+//!
+//! Outputs: `probabilities` and `logits`, both f32 `[G, MAX_DEGREE]`; a
+//! masked slot has probability exactly 0. `G` is the number of graphs laid
+//! side by side (1 on a robot).
+
+/// Input names, in the file's input order.
+pub const INPUTS: [&str; 6] = [
+    "node_features",
+    "edge_features",
+    "edge_source",
+    "edge_target",
+    "action_rows",
+    "action_mask",
+];
+/// Index of each input in [`INPUTS`].
+pub const NODE_FEATURES_INPUT: usize = 0;
+pub const EDGE_FEATURES_INPUT: usize = 1;
+pub const EDGE_SOURCE_INPUT: usize = 2;
+pub const EDGE_TARGET_INPUT: usize = 3;
+pub const ACTION_ROWS_INPUT: usize = 4;
+pub const ACTION_MASK_INPUT: usize = 5;
+
+/// Output names, in the file's output order.
+pub const OUTPUTS: [&str; 2] = ["probabilities", "logits"];
+
+/// Metadata keys (ONNX `metadata_props`).
+pub const KEY_FORMAT: &str = "magec.format";
+/// Value of [`KEY_FORMAT`] for an actor file.
+pub const FORMAT_ACTOR: &str = "magec-actor-1";
+/// The observation contract's version (`observation::OBSERVATION_VERSION`).
+pub const KEY_OBSERVATION_VERSION: &str = "magec.observation_version";
+/// Action slots (`map::MAX_DEGREE`).
+pub const KEY_MAX_DEGREE: &str = "magec.max_degree";
+pub const KEY_NODE_FEATURES: &str = "magec.node_features";
+pub const KEY_EDGE_FEATURES: &str = "magec.edge_features";
+/// `lean`, `paper` or `custom`.
+pub const KEY_PRESET: &str = "magec.preset";
+/// The actor's sizes as JSON (layers, hidden, mlp_hidden, mlp_layers).
+pub const KEY_ACTOR: &str = "magec.actor";
+/// SHA-256 (hex) of the checkpoint file the weights came from.
+pub const KEY_CHECKPOINT_SHA256: &str = "magec.checkpoint_sha256";
+/// The command that trained the checkpoint.
+pub const KEY_TRAINING_COMMAND: &str = "magec.training_command";
+/// [`PRECISION_F32`] or [`PRECISION_INT8`].
+pub const KEY_PRECISION: &str = "magec.precision";
+pub const PRECISION_F32: &str = "f32";
+pub const PRECISION_INT8: &str = "int8";
+/// int8 only: where the activation scales came from.
+pub const KEY_CALIBRATION: &str = "magec.calibration";
+/// The command that wrote the file.
+pub const KEY_EXPORT_COMMAND: &str = "magec.export_command";

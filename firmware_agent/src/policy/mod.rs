@@ -1,0 +1,300 @@
+//! The onboard runtime of MAGEC's actor: an ONNX file (written by
+//! `model_export export`) run by tract, never by the training framework.
+//!
+//! [`Model`] loads, checks and optimises the file once at start-up;
+//! [`Policy`] runs it for one robot. The plan is built for fixed, padded
+//! sizes ([`Capacity`]: this map's nodes plus one agent node per fleet member
+//! and one spare row, and every directed edge those can have), so the input
+//! tensors are allocated once and each decision only overwrites them.
+//! Padding is exact, not approximate: unused rows have zero features, and
+//! unused edges are self-loops on the spare row, so their messages land on a
+//! row no action reads, and every real row sees exactly its real edges.
+
+mod model;
+
+pub mod contract;
+
+use std::sync::Arc;
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use tract_onnx::prelude::*;
+
+pub use model::{MAX_MODEL_BYTES, Model, ModelInfo, Precision};
+
+use crate::map::{MAX_DEGREE, Map};
+use crate::observation::{EDGE_FEATURES, NODE_FEATURES, Observation};
+
+/// Padded input sizes of a plan.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Capacity {
+    /// Rows, the spare row included.
+    pub nodes: usize,
+    /// Directed edges.
+    pub edges: usize,
+}
+
+impl Capacity {
+    /// Room for any observation on `map` with up to `agents` agent nodes
+    /// (the ego and its peers): every map edge both ways, and per agent node
+    /// its link to the node it stands at and to that node's neighbours (an
+    /// agent on an edge has two links, never more), both ways.
+    pub fn for_map(map: &Map, agents: usize) -> Capacity {
+        let n = map.node_count();
+        let max_degree = (0..n).map(|u| map.degree(u as u16)).max().unwrap_or(0);
+        Capacity {
+            nodes: n + agents + 1,
+            edges: 2 * map.edge_count() + 2 * agents * (1 + max_degree.max(1)),
+        }
+    }
+}
+
+/// Why a model cannot be loaded or run.
+#[derive(Debug, thiserror::Error)]
+pub enum PolicyError {
+    #[error("{path}: {source}")]
+    Io {
+        path: String,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{origin}: {problem}")]
+    Decode { origin: String, problem: String },
+    #[error("{origin}: metadata {key}: {problem}")]
+    Metadata {
+        origin: String,
+        key: &'static str,
+        problem: String,
+    },
+    #[error(
+        "{origin}: the model was exported for observation version {found}; this agent builds version {expected} (re-export it from a checkpoint trained on version {expected})"
+    )]
+    ObservationVersion {
+        origin: String,
+        found: u32,
+        expected: u32,
+    },
+    #[error("{origin}: not a usable actor graph: {problem}")]
+    Graph { origin: String, problem: String },
+    #[error("observation does not fit the plan: {0}")]
+    Observation(String),
+    #[error("inference failed: {0}")]
+    Run(String),
+}
+
+/// How the action is chosen from the probabilities.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Selection {
+    /// The most probable action (the lowest slot among equals).
+    Greedy,
+    /// A draw from the distribution, from a seeded generator.
+    Sample { seed: u64 },
+}
+
+/// One graph's actor input, borrowed: what [`Policy::probabilities`] reads.
+/// [`Observation::view`] gives it for the builder's buffers.
+#[derive(Clone, Copy, Debug)]
+pub struct ObservationView<'a> {
+    pub nodes: usize,
+    /// `nodes × NODE_FEATURES`.
+    pub node_features: &'a [f32],
+    pub edge_source: &'a [i64],
+    pub edge_target: &'a [i64],
+    /// `edges × EDGE_FEATURES`.
+    pub edge_features: &'a [f32],
+    pub action_rows: &'a [i64; MAX_DEGREE],
+    pub action_mask: &'a [bool; MAX_DEGREE],
+}
+
+impl Observation {
+    /// The meaningful part of the buffers.
+    pub fn view(&self) -> ObservationView<'_> {
+        ObservationView {
+            nodes: self.nodes,
+            node_features: &self.node_features[..self.nodes * NODE_FEATURES],
+            edge_source: &self.edge_source[..self.edges],
+            edge_target: &self.edge_target[..self.edges],
+            edge_features: &self.edge_features[..self.edges * EDGE_FEATURES],
+            action_rows: &self.action_rows,
+            action_mask: &self.action_mask,
+        }
+    }
+}
+
+/// One robot's runner of a [`Model`]: its own tract state and input
+/// tensors, filled in place at every decision.
+pub struct Policy {
+    model: Arc<Model>,
+    state: TypedSimpleState,
+    /// In [`contract::INPUTS`] order. Held here between runs; tract gets a
+    /// second reference during a run and drops it at its end, so the next
+    /// decision can write them again without allocating.
+    inputs: [Arc<Tensor>; 6],
+    probabilities: [f32; MAX_DEGREE],
+    selection: Selection,
+    rng: ChaCha8Rng,
+}
+
+impl std::fmt::Debug for Policy {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Policy")
+            .field("capacity", &self.model.capacity())
+            .field("selection", &self.selection)
+            .finish()
+    }
+}
+
+impl Policy {
+    /// Allocates the state and the input tensors.
+    pub fn new(model: Arc<Model>, selection: Selection) -> Result<Policy, PolicyError> {
+        let Capacity { nodes, edges } = model.capacity();
+        let state = TypedSimpleState::new(&model.plan).map_err(|e| PolicyError::Run(format!("{e:#}")))?;
+        let zeros = |dt: DatumType, shape: &[usize]| Arc::new(Tensor::zero_dt(dt, shape).expect("plain datum type"));
+        let inputs = [
+            zeros(DatumType::F32, &[nodes, NODE_FEATURES]),
+            zeros(DatumType::F32, &[edges, EDGE_FEATURES]),
+            zeros(DatumType::I64, &[edges]),
+            zeros(DatumType::I64, &[edges]),
+            zeros(DatumType::I64, &[1, MAX_DEGREE]),
+            zeros(DatumType::Bool, &[1, MAX_DEGREE]),
+        ];
+        let seed = match selection {
+            Selection::Greedy => 0,
+            Selection::Sample { seed } => seed,
+        };
+        Ok(Policy {
+            model,
+            state,
+            inputs,
+            probabilities: [0.0; MAX_DEGREE],
+            selection,
+            rng: ChaCha8Rng::seed_from_u64(seed),
+        })
+    }
+
+    pub fn model(&self) -> &Arc<Model> {
+        &self.model
+    }
+
+    /// The chosen action slot for `obs` (an index into the ego node's
+    /// neighbours).
+    pub fn decide(&mut self, obs: &Observation) -> Result<usize, PolicyError> {
+        self.decide_view(&obs.view())
+    }
+
+    /// As [`decide`](Policy::decide), for a borrowed input.
+    pub fn decide_view(&mut self, obs: &ObservationView) -> Result<usize, PolicyError> {
+        self.probabilities(obs)?;
+        let p = &self.probabilities;
+        let valid = |a: usize| obs.action_mask[a];
+        let choice = match self.selection {
+            Selection::Greedy => (0..MAX_DEGREE)
+                .filter(|&a| valid(a))
+                .fold(None, |best: Option<usize>, a| match best {
+                    Some(b) if p[b] >= p[a] => Some(b),
+                    _ => Some(a),
+                }),
+            Selection::Sample { .. } => {
+                let total: f32 = (0..MAX_DEGREE).filter(|&a| valid(a)).map(|a| p[a]).sum();
+                let mut draw = self.rng.random::<f32>() * total;
+                let mut last = None;
+                let mut chosen = None;
+                for a in (0..MAX_DEGREE).filter(|&a| valid(a)) {
+                    last = Some(a);
+                    if draw < p[a] {
+                        chosen = Some(a);
+                        break;
+                    }
+                    draw -= p[a];
+                }
+                chosen.or(last)
+            }
+        };
+        choice.ok_or_else(|| PolicyError::Observation("no valid action slot".into()))
+    }
+
+    /// The action probabilities for `obs` (masked slots 0).
+    pub fn probabilities(&mut self, obs: &ObservationView) -> Result<&[f32; MAX_DEGREE], PolicyError> {
+        self.fill(obs)?;
+        self.run()?;
+        Ok(&self.probabilities)
+    }
+
+    /// Writes `obs` into the padded input tensors.
+    fn fill(&mut self, obs: &ObservationView) -> Result<(), PolicyError> {
+        let Capacity { nodes: cap_n, edges: cap_e } = self.model.capacity();
+        let edges = obs.edge_source.len();
+        let misfit = |what: String| Err(PolicyError::Observation(what));
+        if obs.nodes == 0 || obs.nodes >= cap_n {
+            return misfit(format!("{} rows; the plan holds 1..{}", obs.nodes, cap_n - 1));
+        }
+        if edges > cap_e {
+            return misfit(format!("{edges} edges; the plan holds {cap_e}"));
+        }
+        if obs.node_features.len() != obs.nodes * NODE_FEATURES
+            || obs.edge_target.len() != edges
+            || obs.edge_features.len() != edges * EDGE_FEATURES
+        {
+            return misfit("buffer lengths disagree with the row and edge counts".into());
+        }
+        let in_range = |i: &i64| (0..obs.nodes as i64).contains(i);
+        if !obs.edge_source.iter().chain(obs.edge_target).chain(obs.action_rows).all(in_range) {
+            return misfit("an edge end or action row is not a row of the observation".into());
+        }
+        let spare = (cap_n - 1) as i64;
+        let [nf, ef, src, tgt, rows, mask] = &mut self.inputs;
+        let run_err = |e: TractError| PolicyError::Run(format!("{e:#}"));
+        write(nf, |t: &mut [f32]| {
+            t[..obs.node_features.len()].copy_from_slice(obs.node_features);
+            t[obs.node_features.len()..].fill(0.0);
+        })
+        .map_err(run_err)?;
+        write(ef, |t: &mut [f32]| {
+            t[..obs.edge_features.len()].copy_from_slice(obs.edge_features);
+            t[obs.edge_features.len()..].fill(0.0);
+        })
+        .map_err(run_err)?;
+        for (t, real) in [(src, obs.edge_source), (tgt, obs.edge_target)] {
+            write(t, |t: &mut [i64]| {
+                t[..edges].copy_from_slice(real);
+                t[edges..].fill(spare);
+            })
+            .map_err(run_err)?;
+        }
+        write(rows, |t: &mut [i64]| t.copy_from_slice(obs.action_rows)).map_err(run_err)?;
+        write(mask, |t: &mut [bool]| t.copy_from_slice(obs.action_mask)).map_err(run_err)?;
+        Ok(())
+    }
+
+    /// One pass of the plan; copies the probabilities out.
+    fn run(&mut self) -> Result<(), PolicyError> {
+        let run_err = |e: TractError| PolicyError::Run(format!("{e:#}"));
+        for (k, t) in self.inputs.iter().enumerate() {
+            self.state.set_input(k, TValue::from_const(t.clone())).map_err(run_err)?;
+        }
+        let result = self.state.exec().and_then(|()| {
+            let out = self.state.output(0)?;
+            let view = out.try_as_plain_ram()?;
+            let p = view.as_slice::<f32>()?;
+            if p.len() != MAX_DEGREE {
+                return Err(TractError::msg(format!(
+                    "{} probabilities, expected {MAX_DEGREE}",
+                    p.len()
+                )));
+            }
+            self.probabilities.copy_from_slice(p);
+            Ok(())
+        });
+        // Always end the turn, so tract lets go of the inputs.
+        let reset = self.state.reset_turn();
+        result.and(reset).map_err(run_err)
+    }
+}
+
+/// Overwrites tensor `t` in place through `f`. `make_mut` copies only if
+/// tract still held the tensor, which `Policy::run` rules out by ending
+/// every turn.
+fn write<D: Datum, R>(t: &mut Arc<Tensor>, f: impl FnOnce(&mut [D]) -> R) -> TractResult<R> {
+    let mut view = Arc::make_mut(t).try_as_plain_ram_mut()?;
+    Ok(f(view.as_slice_mut::<D>()?))
+}

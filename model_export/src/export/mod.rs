@@ -1,0 +1,392 @@
+//! The actor as an ONNX file for the robot: the graph written op by op from
+//! the trained weights (through `tract_onnx::pb` + prost, not traced), f32 or
+//! int8, with the metadata the onboard runtime checks
+//! (`firmware_agent::policy::contract`).
+//!
+//! The graph computes exactly [`Actor::forward`] followed by a softmax:
+//! per message-passing layer `ReLU(ScatterElements(h·W_r + b, target,
+//! Gather(h·W_node, source) + f_e·W_edge, reduction = add))`; the layers'
+//! outputs at the action rows, concatenated and projected (JK); the scorer
+//! MLP; the masked scores through the selector's Linear → ReLU →
+//! `LayerNormalization` blocks; the head; masked slots set to
+//! [`MASKED_LOGIT`]; `Softmax`.
+//!
+//! **int8** ([`quantise`]). Products with both operands at least 16 × 8
+//! ([`quantisable`]: the hidden message-passing layers, JK, the scorer's
+//! hidden layers, the selector's inner blocks, the head) get int8 weights,
+//! quantised per output column, symmetric (zero point 0, ±127). Of those,
+//! the ones after the scores — the selector's inner blocks and the head —
+//! also *compute* in int8: `QuantizeLinear` (uint8, per-tensor scale and zero
+//! point from the activation's range on recorded observations) →
+//! `MatMulInteger` (int32 accumulation) → rescale. The ones before the
+//! scores compute in f32 from their int8 weights (`DequantizeLinear`, which
+//! tract folds at load): the selector's LayerNorm over the 15 scores
+//! magnifies any rounding in the scores, and with uint8 activations there
+//! the int8 actor picked the f32 actor's action on only 97.3 % (Cumberland)
+//! and 96.0 % (training lattice) of 1,000 recorded observations each, under
+//! the 99 % this file must reach (per-observation dynamic scales:
+//! 98.8 % / 97.7 %; clipping the ranges at the 99.99th percentile: 97.3 % /
+//! 95.9 %). The small products on raw features (5 node and 2 edge
+//! features, the 15 scores) and the one-column scorer output stay f32 in
+//! the file: a few hundred weights, the most sensitive to rounding.
+
+pub mod onnx;
+pub mod parity;
+pub mod quantise;
+pub mod record;
+
+use burn::module::Param;
+use burn::nn::Linear;
+use burn::tensor::Tensor;
+use firmware_agent::map::MAX_DEGREE;
+use firmware_agent::observation::{EDGE_FEATURES, NODE_FEATURES, OBSERVATION_VERSION};
+use firmware_agent::policy::contract;
+use tract_onnx::pb;
+use tract_onnx::pb::tensor_proto::DataType;
+
+use crate::model::{Actor, ActorConfig, LAYER_NORM_EPSILON, MASKED_LOGIT};
+use onnx::{Attr, Dim, Graph};
+pub use quantise::{ActivationRange, Calibration};
+
+/// Why an actor could not be exported.
+#[derive(Debug, thiserror::Error)]
+pub enum ExportError {
+    #[error("reading the weights: {0}")]
+    Weights(String),
+    #[error("calibration: {0}")]
+    Calibration(String),
+    #[error("{path}: {source}")]
+    Io {
+        path: String,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error(transparent)]
+    Policy(#[from] firmware_agent::policy::PolicyError),
+}
+
+/// What is written into the file besides the graph.
+#[derive(Clone, Debug)]
+pub struct Provenance {
+    pub checkpoint_sha256: String,
+    pub training_command: String,
+    pub export_command: String,
+}
+
+/// How the graph's quantisable products are written.
+#[derive(Clone, Copy)]
+pub enum Mode<'a> {
+    /// f32 throughout.
+    F32,
+    /// f32, with the input of every quantisable product as an extra output
+    /// (calibration only; not an actor file).
+    Probe,
+    /// int8 products with these activation ranges.
+    Int8(&'a Calibration),
+}
+
+/// Whether a `k × n` product runs in int8 (see the module documentation).
+pub fn quantisable(k: usize, n: usize) -> bool {
+    k >= 16 && n >= 8
+}
+
+/// The actor's graph in `mode`, with `metadata`. In [`Mode::Probe`] the
+/// extra outputs follow the two of the contract, one per quantisable
+/// product in the order [`Calibration`] lists them.
+pub fn actor_graph(
+    actor: &Actor,
+    mode: Mode,
+    metadata: &[(&str, String)],
+) -> Result<pb::ModelProto, ExportError> {
+    let mut w = Writer {
+        g: Graph::default(),
+        mode,
+        probes: Vec::new(),
+        quantised: Vec::new(),
+    };
+    let (n, e, g) = (Dim::Named("N"), Dim::Named("E"), Dim::Named("G"));
+    let slots = Dim::Fixed(MAX_DEGREE);
+    let names = contract::INPUTS;
+    let nf = w.g.input(names[0], DataType::Float, &[n, Dim::Fixed(NODE_FEATURES)]);
+    let ef = w.g.input(names[1], DataType::Float, &[e, Dim::Fixed(EDGE_FEATURES)]);
+    let source = w.g.input(names[2], DataType::Int64, &[e]);
+    let target = w.g.input(names[3], DataType::Int64, &[e]);
+    let rows = w.g.input(names[4], DataType::Int64, &[g, slots]);
+    let mask = w.g.input(names[5], DataType::Bool, &[g, slots]);
+
+    // Message passing.
+    let axis1 = w.g.i64s("axes", &[1], &[1]);
+    let target_col = w.g.op("Unsqueeze", &[&target, &axis1], &[]);
+    let mut h = nf;
+    let mut layer_outputs = Vec::with_capacity(actor.layers.len());
+    for layer in &actor.layers {
+        let root = w.linear(&h, &layer.lin_root, Stage::Scorer)?;
+        let node = w.linear(&h, &layer.lin_node, Stage::Scorer)?;
+        let from_source = w.g.op("Gather", &[&node, &source], &[Attr::Int("axis", 0)]);
+        let edge = w.linear(&ef, &layer.lin_edge, Stage::Scorer)?;
+        let messages = w.g.op("Add", &[&from_source, &edge], &[]);
+        let shape = w.g.op("Shape", &[&messages], &[]);
+        let index = w.g.op("Expand", &[&target_col, &shape], &[]);
+        let summed = w.g.op(
+            "ScatterElements",
+            &[&root, &index, &messages],
+            &[Attr::Int("axis", 0), Attr::Str("reduction", "add")],
+        );
+        h = w.g.op("Relu", &[&summed], &[]);
+        layer_outputs.push(h.clone());
+    }
+
+    // Jumping knowledge at the action rows (row-wise, so gather first).
+    let flat = w.g.i64s("shape", &[1], &[-1]);
+    let flat_rows = w.g.op("Reshape", &[&rows, &flat], &[]);
+    let gathered: Vec<String> = layer_outputs
+        .iter()
+        .map(|o| w.g.op("Gather", &[o, &flat_rows], &[Attr::Int("axis", 0)]))
+        .collect();
+    let refs: Vec<&str> = gathered.iter().map(String::as_str).collect();
+    let jk_in = if refs.len() == 1 {
+        gathered[0].clone()
+    } else {
+        w.g.op("Concat", &refs, &[Attr::Int("axis", 1)])
+    };
+    let mut x = w.linear(&jk_in, &actor.jk, Stage::Scorer)?;
+
+    // Scorer.
+    for layer in &actor.scorer {
+        let y = w.linear(&x, layer, Stage::Scorer)?;
+        x = w.g.op("Relu", &[&y], &[]);
+    }
+    let score = w.linear(&x, &actor.scorer_out, Stage::Scorer)?;
+    let per_graph = w.g.i64s("shape", &[2], &[-1, MAX_DEGREE as i64]);
+    let scores = w.g.op("Reshape", &[&score, &per_graph], &[]);
+    let mask_f = w.g.op("Cast", &[&mask], &[Attr::Int("to", DataType::Float as i64)]);
+    let mut x = w.g.op("Mul", &[&scores, &mask_f], &[]);
+
+    // Selector and head.
+    for block in &actor.selector {
+        let y = w.linear(&x, &block.linear, Stage::Selector)?;
+        let y = w.g.op("Relu", &[&y], &[]);
+        let d = block.norm.gamma.val().dims()[0];
+        let gamma = w.stored_vector(&host(&block.norm.gamma)?);
+        let beta = match &block.norm.beta {
+            Some(b) => host(b)?,
+            None => vec![0.0; d],
+        };
+        let beta = w.stored_vector(&beta);
+        x = w.g.op(
+            "LayerNormalization",
+            &[&y, &gamma, &beta],
+            &[
+                Attr::Int("axis", -1),
+                Attr::Float("epsilon", LAYER_NORM_EPSILON as f32),
+            ],
+        );
+    }
+    let head = w.linear(&x, &actor.head, Stage::Selector)?;
+    let masked = w.g.f32s("masked_logit", &[], &[MASKED_LOGIT]);
+    let logits = w.g.op("Where", &[&mask, &head, &masked], &[]);
+    let probabilities = w.g.op("Softmax", &[&logits], &[Attr::Int("axis", -1)]);
+    w.g.output(&probabilities, contract::OUTPUTS[0], DataType::Float, &[g, slots]);
+    w.g.output(&logits, contract::OUTPUTS[1], DataType::Float, &[g, slots]);
+    let probes = match mode {
+        Mode::Probe => std::mem::take(&mut w.probes),
+        Mode::F32 | Mode::Int8(_) => Vec::new(),
+    };
+    for (k, (p, width)) in probes.iter().enumerate() {
+        w.g.output(p, &format!("probe_{k}"), DataType::Float, &[Dim::Named("R"), Dim::Fixed(*width)]);
+    }
+    Ok(w.g.into_model("magec_actor", metadata))
+}
+
+/// Where a product sits: before the scores (message passing, JK, scorer),
+/// or after them (selector and head). See the module documentation for why
+/// only the second runs in int8.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Stage {
+    Scorer,
+    Selector,
+}
+
+/// Writes the graph; remembers what to calibrate.
+struct Writer<'a> {
+    g: Graph,
+    mode: Mode<'a>,
+    /// The input (and its width) of each quantisable product so far: the
+    /// probe outputs in probe mode, the index of the next range in int8.
+    probes: Vec<(String, usize)>,
+    /// int8 mode: f32 tensor → its quantised form, so a tensor feeding two
+    /// products is quantised once.
+    quantised: Vec<(String, String, String)>,
+}
+
+impl Writer<'_> {
+    /// `x · W (+ b)`: in int8 when writing int8, the product is large
+    /// enough and it belongs to the selector's stage.
+    fn linear(&mut self, x: &str, lin: &Linear, stage: Stage) -> Result<String, ExportError> {
+        let [k, n] = lin.weight.val().dims();
+        let weight = host(&lin.weight)?;
+        let bias = lin.bias.as_ref().map(host).transpose()?;
+        let int8 = stage == Stage::Selector && quantisable(k, n);
+        let product = match self.mode {
+            Mode::Int8(calibration) if int8 => {
+                let index = self.probes.len();
+                self.probes.push((x.to_string(), k));
+                let range = calibration.ranges.get(index).ok_or_else(|| {
+                    ExportError::Calibration(format!(
+                        "no range for product {index}: the calibration has {} (another actor's?)",
+                        calibration.ranges.len()
+                    ))
+                })?;
+                self.int8_product(x, range, &weight, k, n)?
+            }
+            _ => {
+                if int8 && matches!(self.mode, Mode::Probe) {
+                    self.probes.push((x.to_string(), k));
+                }
+                let w = if quantisable(k, n) {
+                    self.stored_weight(&weight, k, n)
+                } else {
+                    self.g.f32s("w", &[k, n], &weight)
+                };
+                self.g.op("MatMul", &[x, &w], &[])
+            }
+        };
+        Ok(match bias {
+            Some(b) => {
+                let b = self.stored_vector(&b);
+                self.g.op("Add", &[&product, &b], &[])
+            }
+            None => product,
+        })
+    }
+
+    /// A weight for an f32 product: int8 in the file when writing int8
+    /// (per column, `DequantizeLinear`, which tract folds back to f32 at load).
+    fn stored_weight(&mut self, weight: &[f32], k: usize, n: usize) -> String {
+        match self.mode {
+            Mode::Int8(_) => {
+                let q = quantise::per_column(weight, k, n);
+                let wq = self.g.i8s("weight_q", &[k, n], &q.values);
+                let s = self.g.f32s("w_scale", &[n], &q.scales);
+                self.g.op("DequantizeLinear", &[&wq, &s], &[Attr::Int("axis", 1)])
+            }
+            Mode::F32 | Mode::Probe => self.g.f32s("weight", &[k, n], weight),
+        }
+    }
+
+    /// A bias or LayerNorm vector: int8 in the file when writing int8 (one
+    /// symmetric scale), f32 otherwise.
+    fn stored_vector(&mut self, v: &[f32]) -> String {
+        match self.mode {
+            _ => self.g.f32s("b", &[v.len()], v),
+        }
+    }
+
+    fn int8_product(
+        &mut self,
+        x: &str,
+        range: &ActivationRange,
+        weight: &[f32],
+        k: usize,
+        n: usize,
+    ) -> Result<String, ExportError> {
+        let (scale, zero) = range.uint8_params();
+        let (xq, zp) = match self.quantised.iter().find(|(name, _, _)| name == x) {
+            Some((_, xq, zp)) => (xq.clone(), zp.clone()),
+            None => {
+                let s = self.g.f32s("x_scale", &[], &[scale]);
+                let zp = self.g.u8s("x_zero", &[], &[zero]);
+                let xq = self.g.op("QuantizeLinear", &[x, &s, &zp], &[]);
+                self.quantised.push((x.to_string(), xq.clone(), zp.clone()));
+                (xq, zp)
+            }
+        };
+        let q = quantise::per_column(weight, k, n);
+        let wq = self.g.i8s("weight_q", &[k, n], &q.values);
+        let acc = self.g.op("MatMulInteger", &[&xq, &wq, &zp], &[]);
+        let acc_f = self.g.op("Cast", &[&acc], &[Attr::Int("to", DataType::Float as i64)]);
+        let rescale: Vec<f32> = q.scales.iter().map(|s| s * scale).collect();
+        let rescale = self.g.f32s("rescale", &[n], &rescale);
+        Ok(self.g.op("Mul", &[&acc_f, &rescale], &[]))
+    }
+}
+
+/// A parameter's values on the host, row-major.
+fn host<const D: usize>(p: &Param<Tensor<D>>) -> Result<Vec<f32>, ExportError> {
+    p.val()
+        .into_data()
+        .convert::<f32>()
+        .try_to_vec::<f32>()
+        .map_err(|e| ExportError::Weights(format!("{e:?}")))
+}
+
+/// The `magec.*` metadata of an actor file.
+pub fn metadata(
+    config: &ActorConfig,
+    precision: &str,
+    calibration: Option<&Calibration>,
+    provenance: &Provenance,
+) -> Vec<(&'static str, String)> {
+    let preset = [crate::model::Preset::Lean, crate::model::Preset::Paper]
+        .into_iter()
+        .find(|p| ActorConfig::preset(*p) == *config)
+        .map(|p| match p {
+            crate::model::Preset::Lean => "lean",
+            crate::model::Preset::Paper => "paper",
+        })
+        .unwrap_or("custom");
+    let mut m = vec![
+        (contract::KEY_FORMAT, contract::FORMAT_ACTOR.to_string()),
+        (contract::KEY_OBSERVATION_VERSION, OBSERVATION_VERSION.to_string()),
+        (contract::KEY_MAX_DEGREE, MAX_DEGREE.to_string()),
+        (contract::KEY_NODE_FEATURES, NODE_FEATURES.to_string()),
+        (contract::KEY_EDGE_FEATURES, EDGE_FEATURES.to_string()),
+        (contract::KEY_PRESET, preset.to_string()),
+        (
+            contract::KEY_ACTOR,
+            serde_json::to_string(config).unwrap_or_default(),
+        ),
+        (contract::KEY_CHECKPOINT_SHA256, provenance.checkpoint_sha256.clone()),
+        (contract::KEY_TRAINING_COMMAND, provenance.training_command.clone()),
+        (contract::KEY_EXPORT_COMMAND, provenance.export_command.clone()),
+        (contract::KEY_PRECISION, precision.to_string()),
+    ];
+    if let Some(c) = calibration {
+        m.push((contract::KEY_CALIBRATION, c.description.clone()));
+    }
+    m
+}
+
+/// The f32 actor file's bytes.
+pub fn export_f32(actor: &Actor, provenance: &Provenance) -> Result<Vec<u8>, ExportError> {
+    let meta = metadata(actor.config(), contract::PRECISION_F32, None, provenance);
+    Ok(onnx::encode(&actor_graph(actor, Mode::F32, &meta)?))
+}
+
+/// The int8 actor file's bytes, with activation ranges from `calibration`.
+pub fn export_int8(
+    actor: &Actor,
+    calibration: &Calibration,
+    provenance: &Provenance,
+) -> Result<Vec<u8>, ExportError> {
+    let meta = metadata(
+        actor.config(),
+        contract::PRECISION_INT8,
+        Some(calibration),
+        provenance,
+    );
+    Ok(onnx::encode(&actor_graph(
+        actor,
+        Mode::Int8(calibration),
+        &meta,
+    )?))
+}
+
+/// SHA-256 of `bytes`, lowercase hex.
+pub fn sha256_hex(bytes: &[u8]) -> String {
+    use sha2::Digest;
+    sha2::Sha256::digest(bytes)
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect()
+}
