@@ -36,6 +36,7 @@ use proto::{AgentId, NodeId};
 
 use crate::belief::Belief;
 use crate::map::{MAX_DEGREE, Map};
+use crate::strategy::Perception;
 
 /// Version of this contract. Bump it whenever a feature, its order or its
 /// normalisation changes.
@@ -87,6 +88,16 @@ pub enum Location {
         to: NodeId,
         position: Point2<f32>,
     },
+}
+
+impl Location {
+    /// Where on the plane: the node's position, or the point on the edge.
+    pub fn position(&self, map: &Map) -> Point2<f32> {
+        match *self {
+            Location::AtNode(u) => map.position(u),
+            Location::OnEdge { position, .. } => position,
+        }
+    }
 }
 
 /// A peer the ego knows of (seen within its radius, or reported by radio).
@@ -323,6 +334,115 @@ impl Observation {
         self.edge_features[e * EDGE_FEATURES + 1] = index;
         self.lengths[e] = length;
         self.edges += 1;
+    }
+}
+
+/// A peer report older than this no longer places the peer in the graph.
+pub const PEER_REPORT_MAX_AGE_S: f64 = 120.0;
+
+/// Peer ids tracked as "seen" while the peers are gathered (ids at or above
+/// it are placed from reports only).
+const SEEN_IDS: usize = 64;
+
+/// What one agent knows at a decision, gathered into its observation: the
+/// nodes and peers it perceives, and the peers out of sight placed where
+/// their last report puts them (dead reckoning at the fleet's nominal speed;
+/// reports older than [`PEER_REPORT_MAX_AGE_S`] or of peers known to be
+/// gone are ignored). Training and the robot both observe through this one
+/// type, so the policy sees on the robot exactly what it was trained on.
+/// Buffers are allocated once, in [`Observer::new`].
+#[derive(Clone, Debug)]
+pub struct Observer {
+    obs: Observation,
+    observable: Vec<bool>,
+    peers: Vec<KnownAgent>,
+    seen: [bool; SEEN_IDS],
+    speed_mps: f64,
+}
+
+impl Observer {
+    /// `speed_mps`: the fleet's nominal speed, for dead reckoning.
+    pub fn new(limits: ObservationLimits, speed_mps: f64) -> Observer {
+        Observer {
+            obs: Observation::new(limits),
+            observable: vec![false; limits.max_map_nodes],
+            peers: Vec::with_capacity(limits.max_agents),
+            seen: [false; SEEN_IDS],
+            speed_mps,
+        }
+    }
+
+    /// Builds the observation of agent `agent` standing at `node`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn observe(
+        &mut self,
+        map: &Map,
+        belief: &Belief,
+        now: f64,
+        agent: AgentId,
+        node: NodeId,
+        perception: &dyn Perception,
+    ) -> Result<&Observation, ObservationError> {
+        let n = map.node_count();
+        if n > self.observable.len() {
+            return Err(ObservationError::MapTooLarge {
+                nodes: n,
+                max: self.observable.len(),
+            });
+        }
+        let observable = &mut self.observable[..n];
+        observable.fill(false);
+        perception.visible_nodes(&mut |u, _| {
+            if let Some(o) = observable.get_mut(u as usize) {
+                *o = true;
+            }
+        });
+        self.peers.clear();
+        self.seen = [false; SEEN_IDS];
+        let (peers, seen) = (&mut self.peers, &mut self.seen);
+        perception.visible_peers(&mut |p, location| {
+            // Within the buffer for any fleet that fits the limits (more
+            // peers than that and the build below refuses them).
+            peers.push(KnownAgent { id: p, location });
+            if let Some(s) = seen.get_mut(p as usize) {
+                *s = true;
+            }
+        });
+        let max_agents = self.obs.limits().max_agents;
+        for (p, pb) in belief.peers().iter().enumerate() {
+            if p == agent as usize || pb.gone || self.seen.get(p).copied().unwrap_or(false) {
+                continue;
+            }
+            let Some(r) = pb.report else { continue };
+            let age = now - r.time_s;
+            if age > PEER_REPORT_MAX_AGE_S || self.peers.len() + 1 >= max_agents {
+                continue;
+            }
+            let location = match map.edge_length(r.node, r.next) {
+                Some(len) if age * self.speed_mps < len as f64 => {
+                    let (a, b) = (map.position(r.node), map.position(r.next));
+                    let f = (age * self.speed_mps / len as f64) as f32;
+                    Location::OnEdge {
+                        from: r.node,
+                        to: r.next,
+                        position: a + (b - a) * f,
+                    }
+                }
+                _ => Location::AtNode(r.next),
+            };
+            self.peers.push(KnownAgent {
+                id: p as AgentId,
+                location,
+            });
+        }
+        self.obs
+            .build(map, belief, now, node, &self.observable[..n], &self.peers)?;
+        Ok(&self.obs)
+    }
+
+    /// The last observation built.
+    pub fn observation(&self) -> &Observation {
+        &self.obs
     }
 }
 

@@ -7,7 +7,10 @@
 //! "elem/s"). Single-threaded by construction.
 
 use criterion::{BatchSize, Criterion, Throughput, criterion_group, criterion_main};
+use std::sync::Arc;
+
 use firmware_agent::map::shipped;
+use firmware_agent::policy::{self, Capacity};
 use firmware_agent::strategy::{self, FleetPlan, StrategyKind};
 use hil_sim::faults::LossModel;
 use hil_sim::world::{Start, World, WorldConfig};
@@ -16,7 +19,9 @@ const DURATION_S: f64 = 36_000.0;
 
 fn bench(c: &mut Criterion) {
     let map = shipped("cumberland").unwrap();
-    let plan = FleetPlan::new(&map, (0..6u16).map(|i| i * 6).collect());
+    let model = policy::load(policy::DEFAULT_MODEL, Capacity::for_map(&map, 6)).unwrap();
+    let plan =
+        FleetPlan::new(&map, (0..6u16).map(|i| i * 6).collect()).with_policy(Arc::new(model));
     let faults = WorldConfig {
         obs_radius_m: 40.0,
         loss: LossModel::Bernoulli { delivery: 0.1 },
@@ -29,7 +34,12 @@ fn bench(c: &mut Criterion) {
         WorldConfig::default(),
     )];
     for k in StrategyKind::ALL {
-        cases.push((format!("{k}_headline_faults"), k, faults.clone()));
+        let cfg = WorldConfig {
+            // As `Scenario::world_config`: MAGEC folds its perception into its belief.
+            fuse_perception: k == StrategyKind::Magec,
+            ..faults.clone()
+        };
+        cases.push((format!("{k}_headline_faults"), k, cfg));
     }
     let mut group = c.benchmark_group("world_cumberland");
     group.measurement_time(std::time::Duration::from_secs(3));
@@ -40,7 +50,7 @@ fn bench(c: &mut Criterion) {
                 .map(|i| {
                     (
                         Start::AtNode(i * 6),
-                        strategy::build(kind, &map, &plan, i, i as u64),
+                        strategy::build(kind, &map, &plan, i, i as u64).unwrap(),
                     )
                 })
                 .collect();

@@ -138,6 +138,7 @@ impl ScenarioArgs {
             attrition_s: self.attrition.0.clone(),
             seed: self.seed,
             start: self.start,
+            model: firmware_agent::policy::DEFAULT_MODEL.to_string(),
         }
     }
 }

@@ -7,6 +7,7 @@ use firmware_agent::map::{SHIPPED_MAPS, shipped};
 use firmware_agent::strategy::StrategyKind;
 use firmware_agent::tour::{DEFAULT_RESTARTS, FLEET_TOUR_SEED, Tour};
 use hil_sim::cli::{ReportArgs, ScenarioArgs, parse_strategy, report};
+use hil_sim::scenario::Scenario;
 
 #[derive(Parser)]
 #[command(
@@ -33,9 +34,12 @@ enum Command {
 
 #[derive(clap::Args)]
 struct RunArgs {
-    /// Decision rule: random, cr, hcr, hpcc, cyclic, gbs, sebs, cbls, dtag, dtap, ahpa.
+    /// Decision rule: random, cr, hcr, hpcc, cyclic, gbs, sebs, cbls, dtag, dtap, ahpa, or magec (the learned policy).
     #[arg(long, default_value = "cyclic", value_parser = parse_strategy)]
     strategy: StrategyKind,
+    /// MAGEC's actor (with --strategy magec): a shipped model (magec-lean-int8, magec-lean) or a path to an ONNX file from `model-export export`.
+    #[arg(long, value_name = "NAME|PATH", default_value = firmware_agent::policy::DEFAULT_MODEL)]
+    model: String,
     #[command(flatten)]
     scenario: ScenarioArgs,
     #[command(flatten)]
@@ -64,7 +68,10 @@ fn main() -> ExitCode {
 }
 
 fn run(a: RunArgs) -> Result<(), String> {
-    let scenario = a.scenario.scenario(a.strategy);
+    let scenario = Scenario {
+        model: a.model,
+        ..a.scenario.scenario(a.strategy)
+    };
     let out = scenario
         .run(a.report.out.is_some())
         .map_err(|e| e.to_string())?;

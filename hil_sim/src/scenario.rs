@@ -5,7 +5,8 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use firmware_agent::map::{self, LoadError, Map};
-use firmware_agent::strategy::{self, FleetPlan, StrategyKind};
+use firmware_agent::policy::{self, Capacity, PolicyError};
+use firmware_agent::strategy::{self, BuildError, FleetPlan, StrategyKind};
 use firmware_agent::tour::{DEFAULT_RESTARTS, FLEET_TOUR_SEED, Tour};
 use proto::{AgentId, NodeId};
 use rand::SeedableRng;
@@ -54,6 +55,8 @@ pub struct Scenario {
     pub attrition_s: Vec<f64>,
     pub seed: u64,
     pub start: StartMode,
+    /// MAGEC's actor: a shipped model's name or a path to an ONNX file.
+    pub model: String,
 }
 
 fn strategy_name<S: serde::Serializer>(k: &StrategyKind, s: S) -> Result<S::Ok, S::Error> {
@@ -74,6 +77,7 @@ impl Default for Scenario {
             map: "cumberland".into(),
             agents: 6,
             strategy: StrategyKind::Cyclic,
+            model: policy::DEFAULT_MODEL.to_string(),
             duration_s: 1800.0,
             speed_mps: 0.52,
             speed_noise: 0.0,
@@ -92,6 +96,10 @@ impl Default for Scenario {
 pub enum ScenarioError {
     #[error(transparent)]
     Map(#[from] LoadError),
+    #[error(transparent)]
+    Model(#[from] PolicyError),
+    #[error(transparent)]
+    Build(#[from] BuildError),
     #[error("--agents must be at least 1")]
     NoAgents,
     #[error("--{name} must be {rule}, got {value}")]
@@ -164,10 +172,16 @@ impl Scenario {
                 Start::OnEdge { to, .. } => to,
             })
             .collect();
-        let plan = FleetPlan {
+        let mut plan = FleetPlan {
             tour: Arc::new(tour),
             origins,
+            speed_mps: self.speed_mps,
+            policy: None,
         };
+        if self.strategy == StrategyKind::Magec {
+            let capacity = Capacity::for_map(&map, self.agents);
+            plan = plan.with_policy(Arc::new(policy::load(&self.model, capacity)?));
+        }
         Ok((map, plan, starts))
     }
 
@@ -238,7 +252,8 @@ impl Scenario {
             victim: Victim::LowestId,
             seed: self.seed,
             record_series,
-            fuse_perception: false,
+            // MAGEC was trained with its perception folded into its belief.
+            fuse_perception: self.strategy == StrategyKind::Magec,
         }
     }
 
@@ -251,18 +266,16 @@ impl Scenario {
             .into_iter()
             .enumerate()
             .map(|(i, s)| {
-                (
-                    s,
-                    strategy::build(
-                        self.strategy,
-                        &map,
-                        &plan,
-                        i as AgentId,
-                        derive_seed(self.seed, i as u64),
-                    ),
-                )
+                let brain = strategy::build(
+                    self.strategy,
+                    &map,
+                    &plan,
+                    i as AgentId,
+                    derive_seed(self.seed, i as u64),
+                )?;
+                Ok((s, brain))
             })
-            .collect();
+            .collect::<Result<Vec<_>, ScenarioError>>()?;
         let mut world = World::new(&map, self.world_config(record_series), robots);
         let summary = world.run(self.duration_s);
         Ok(RunOutput {

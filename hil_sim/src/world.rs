@@ -16,6 +16,7 @@ use std::collections::{BinaryHeap, VecDeque};
 
 use firmware_agent::belief::{Belief, START_MARK_S};
 use firmware_agent::map::Map;
+use firmware_agent::observation::Location;
 use firmware_agent::strategy::{Context, MessageContext, Perception, Strategy, WAIT_S};
 use nalgebra::Point2;
 use proto::{AgentId, Body, Envelope, MAX_ENCODED_LEN, MONITOR_ID, Message, NodeId};
@@ -140,6 +141,24 @@ struct Motion {
 }
 
 impl Motion {
+    /// Where on the graph: at `to` once there (or when not moving), else on
+    /// the edge at the travelled fraction.
+    fn location(&self, map: &Map, t: f64) -> Location {
+        if self.from == self.to || self.arrive <= self.depart {
+            return Location::AtNode(self.to);
+        }
+        let f = ((t - self.depart) / (self.arrive - self.depart)).clamp(0.0, 1.0);
+        if f >= 1.0 {
+            return Location::AtNode(self.to);
+        }
+        let (a, b) = (map.position(self.from), map.position(self.to));
+        Location::OnEdge {
+            from: self.from,
+            to: self.to,
+            position: a + (b - a) * f as f32,
+        }
+    }
+
     fn position(&self, map: &Map, t: f64) -> Point2<f32> {
         let (a, b) = (map.position(self.from), map.position(self.to));
         if self.from == self.to || self.arrive <= self.depart {
@@ -195,14 +214,11 @@ impl Perception for View<'_> {
         }
     }
 
-    fn visible_peers(&self, f: &mut dyn FnMut(AgentId, Point2<f32>)) {
+    fn visible_peers(&self, f: &mut dyn FnMut(AgentId, Location)) {
         let here = self.motions[self.me].position(self.map, self.t);
         for (i, m) in self.motions.iter().enumerate() {
-            if i != self.me && m.alive {
-                let p = m.position(self.map, self.t);
-                if self.within(here, p) {
-                    f(i as AgentId, p);
-                }
+            if i != self.me && m.alive && self.within(here, m.position(self.map, self.t)) {
+                f(i as AgentId, m.location(self.map, self.t));
             }
         }
     }

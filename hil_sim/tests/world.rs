@@ -112,7 +112,7 @@ fn attrition_removes_the_lowest_id_robot_at_the_given_times() {
         .map(|i| {
             (
                 Start::AtNode(i * 5),
-                strategy::build(StrategyKind::Cr, &map, &plan, i, i as u64),
+                strategy::build(StrategyKind::Cr, &map, &plan, i, i as u64).unwrap(),
             )
         })
         .collect();
@@ -202,12 +202,12 @@ fn the_observation_radius_limits_what_a_robot_sees() {
 fn exact_and_sampled_idleness_agree() {
     let map = shipped("cumberland").unwrap();
     let plan = FleetPlan::new(&map, (0..6u16).map(|i| i * 6).collect());
-    for k in StrategyKind::ALL {
+    for k in StrategyKind::CLASSIC {
         let robots = (0..6)
             .map(|i| {
                 (
                     Start::AtNode(i * 6),
-                    strategy::build(k, &map, &plan, i, i as u64),
+                    strategy::build(k, &map, &plan, i, i as u64).unwrap(),
                 )
             })
             .collect();

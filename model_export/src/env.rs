@@ -24,10 +24,7 @@
 //! where their last intent puts them (dead reckoning at the fleet speed).
 
 use firmware_agent::map::{MAX_DEGREE, Map};
-use firmware_agent::observation::{
-    KnownAgent, Location, Observation, ObservationError, ObservationLimits,
-};
-use firmware_agent::strategy::Perception;
+use firmware_agent::observation::{Observation, ObservationError, ObservationLimits, Observer};
 use hil_sim::faults::LossModel;
 use hil_sim::world::{Brain, Start, World, WorldConfig, derive_seed};
 use proto::{AgentId, Body, NodeId};
@@ -37,8 +34,6 @@ use rand_chacha::ChaCha8Rng;
 
 /// Avoids dividing by a zero mean idleness.
 const EPS: f64 = 1e-8;
-/// A peer report older than this no longer places the peer in the graph.
-pub const PEER_REPORT_MAX_AGE_S: f64 = 120.0;
 
 /// One episode's parameters.
 #[derive(Clone, Debug, PartialEq)]
@@ -124,9 +119,7 @@ pub struct PatrolEnv<'m> {
     cfg: EnvConfig,
     world: World<'m>,
     open: Vec<Option<Open>>,
-    obs: Observation,
-    observable: Vec<bool>,
-    peers: Vec<KnownAgent>,
+    observer: Observer,
     state: Vec<f32>,
     finished: bool,
 }
@@ -192,9 +185,7 @@ impl<'m> PatrolEnv<'m> {
         let world = World::new(map, world_cfg, robots);
         Ok(PatrolEnv {
             open: vec![None; cfg.agents],
-            obs: Observation::new(limits),
-            observable: vec![false; map.node_count()],
-            peers: Vec::with_capacity(cfg.agents),
+            observer: Observer::new(limits, cfg.speed_mps),
             state: vec![0.0; cfg.state_dim()],
             world,
             cfg,
@@ -287,7 +278,7 @@ impl<'m> PatrolEnv<'m> {
 
     /// The observation of the agent being asked.
     pub fn observation(&self) -> &Observation {
-        &self.obs
+        self.observer.observation()
     }
 
     /// The critic's view of the whole world (ground truth, centralised
@@ -329,73 +320,16 @@ impl<'m> PatrolEnv<'m> {
     }
 
     fn build_observation(&mut self, agent: usize) -> Result<(), EnvError> {
-        let map = self.world.map();
-        let now = self.world.now();
-        self.observable.fill(false);
-        self.peers.clear();
-        let view = self.world.perception(agent);
-        let observable = &mut self.observable;
-        view.visible_nodes(&mut |u, _| observable[u as usize] = true);
-        let mut seen = [false; 64];
-        let mut visible: Vec<usize> = Vec::new();
-        view.visible_peers(&mut |p, _| visible.push(p as usize));
-        for &p in &visible {
-            let (from, to, f) = self.world.location(p);
-            let location = if from == to || f >= 1.0 {
-                Location::AtNode(to)
-            } else {
-                let (a, b) = (map.position(from), map.position(to));
-                Location::OnEdge {
-                    from,
-                    to,
-                    position: a + (b - a) * f as f32,
-                }
-            };
-            self.peers.push(KnownAgent {
-                id: p as AgentId,
-                location,
-            });
-            if p < seen.len() {
-                seen[p] = true;
-            }
-        }
-        // Peers out of sight: where their last intent puts them.
-        for (p, pb) in self.world.belief(agent).peers().iter().enumerate() {
-            if p == agent || pb.gone || seen.get(p).copied().unwrap_or(false) {
-                continue;
-            }
-            let Some(r) = pb.report else { continue };
-            let age = now - r.time_s;
-            if age > PEER_REPORT_MAX_AGE_S || self.peers.len() + 1 >= self.obs.limits().max_agents {
-                continue;
-            }
-            let location = match map.edge_length(r.node, r.next) {
-                Some(len) if age * self.cfg.speed_mps < len as f64 => {
-                    let (a, b) = (map.position(r.node), map.position(r.next));
-                    let f = (age * self.cfg.speed_mps / len as f64) as f32;
-                    Location::OnEdge {
-                        from: r.node,
-                        to: r.next,
-                        position: a + (b - a) * f,
-                    }
-                }
-                _ => Location::AtNode(r.next),
-            };
-            self.peers.push(KnownAgent {
-                id: p as AgentId,
-                location,
-            });
-        }
         let node = self.world.node_of(agent);
-        self.obs.build(
-            map,
+        let obs = self.observer.observe(
+            self.world.map(),
             self.world.belief(agent),
-            now,
+            self.world.now(),
+            agent as AgentId,
             node,
-            &self.observable,
-            &self.peers,
+            &self.world.perception(agent),
         )?;
-        debug_assert!(self.obs.action_count() <= MAX_DEGREE);
+        debug_assert!(obs.action_count() <= MAX_DEGREE);
         Ok(())
     }
 }

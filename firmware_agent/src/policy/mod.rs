@@ -25,6 +25,27 @@ pub use model::{MAX_MODEL_BYTES, Model, ModelInfo, Precision};
 use crate::map::{MAX_DEGREE, Map};
 use crate::observation::{EDGE_FEATURES, NODE_FEATURES, Observation};
 
+/// The actors shipped in `models/` (built into the binary, as the maps are):
+/// name and file bytes. `magec-lean-int8` is the default onboard policy.
+pub const SHIPPED_MODELS: &[(&str, &[u8])] = &[
+    (
+        "magec-lean-int8",
+        include_bytes!("../../../models/magec-lean-int8.onnx"),
+    ),
+    ("magec-lean", include_bytes!("../../../models/magec-lean.onnx")),
+];
+
+/// The default onboard policy.
+pub const DEFAULT_MODEL: &str = "magec-lean-int8";
+
+/// Loads a shipped actor by name, or else the ONNX file at `name_or_path`.
+pub fn load(name_or_path: &str, capacity: Capacity) -> Result<Model, PolicyError> {
+    match SHIPPED_MODELS.iter().find(|(n, _)| *n == name_or_path) {
+        Some((name, bytes)) => Model::from_bytes(bytes, &format!("models/{name}.onnx"), capacity),
+        None => Model::load(std::path::Path::new(name_or_path), capacity),
+    }
+}
+
 /// Padded input sizes of a plan.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Capacity {

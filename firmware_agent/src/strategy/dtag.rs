@@ -429,6 +429,8 @@ mod tests {
         let p = FleetPlan {
             tour: std::sync::Arc::new(crate::tour::Tour::solve_over(&m, &[0], 1, 0)),
             origins: vec![0, 299],
+            speed_mps: crate::strategy::NOMINAL_SPEED_MPS,
+            policy: None,
         };
         let mut s = DtaGreedy::new(&m, &p, 0);
         let goal = decide_at(&mut s, &m, &b, 0, 0.0);

@@ -21,17 +21,19 @@ mod dtap;
 mod gbs;
 mod hcr;
 mod hpcc;
+mod magec;
 mod random;
 
 use std::sync::Arc;
 
-use nalgebra::Point2;
 use proto::{AgentId, Body, NodeId};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::belief::Belief;
 use crate::map::Map;
+use crate::observation::Location;
+use crate::policy::{Model, PolicyError, Selection};
 use crate::tour::Tour;
 
 pub use ahpa::Ahpa;
@@ -43,6 +45,7 @@ pub use dtap::DtaAuction;
 pub use gbs::{Gbs, GbsParams};
 pub use hcr::HeuristicConscientiousReactive;
 pub use hpcc::HeuristicPathfinderCognitive;
+pub use magec::Magec;
 pub use random::RandomWalk;
 
 /// How long a robot waits when its strategy keeps it where it is.
@@ -53,8 +56,9 @@ pub const WAIT_S: f64 = 1.0;
 pub trait Perception {
     /// Calls `f(node, last_visit_s)` for every node within the radius.
     fn visible_nodes(&self, f: &mut dyn FnMut(NodeId, f64));
-    /// Calls `f(agent, position)` for every other live robot within the radius.
-    fn visible_peers(&self, f: &mut dyn FnMut(AgentId, Point2<f32>));
+    /// Calls `f(agent, location)` for every other live robot within the
+    /// radius, with where it is on the graph.
+    fn visible_peers(&self, f: &mut dyn FnMut(AgentId, Location));
 }
 
 /// A perception that sees nothing (a robot without sensors, or a test).
@@ -62,7 +66,7 @@ pub struct Blind;
 
 impl Perception for Blind {
     fn visible_nodes(&self, _: &mut dyn FnMut(NodeId, f64)) {}
-    fn visible_peers(&self, _: &mut dyn FnMut(AgentId, Point2<f32>)) {}
+    fn visible_peers(&self, _: &mut dyn FnMut(AgentId, Location)) {}
 }
 
 /// Everything a strategy may use for one decision.
@@ -133,10 +137,29 @@ pub enum StrategyKind {
     Dtag,
     Dtap,
     Ahpa,
+    /// The learned policy (needs a model: [`FleetPlan::policy`]).
+    Magec,
 }
 
 impl StrategyKind {
-    pub const ALL: [StrategyKind; 11] = [
+    /// Every strategy, MAGEC last.
+    pub const ALL: [StrategyKind; 12] = [
+        StrategyKind::Random,
+        StrategyKind::Cr,
+        StrategyKind::Hcr,
+        StrategyKind::Hpcc,
+        StrategyKind::Cyclic,
+        StrategyKind::Gbs,
+        StrategyKind::Sebs,
+        StrategyKind::Cbls,
+        StrategyKind::Dtag,
+        StrategyKind::Dtap,
+        StrategyKind::Ahpa,
+        StrategyKind::Magec,
+    ];
+
+    /// The classic (hand-written) strategies: every one but MAGEC.
+    pub const CLASSIC: [StrategyKind; 11] = [
         StrategyKind::Random,
         StrategyKind::Cr,
         StrategyKind::Hcr,
@@ -163,6 +186,7 @@ impl StrategyKind {
             StrategyKind::Dtag => "dtag",
             StrategyKind::Dtap => "dtap",
             StrategyKind::Ahpa => "ahpa",
+            StrategyKind::Magec => "magec",
         }
     }
 
@@ -176,6 +200,7 @@ impl StrategyKind {
                 | StrategyKind::Dtag
                 | StrategyKind::Dtap
                 | StrategyKind::Ahpa
+                | StrategyKind::Magec
         )
     }
 
@@ -208,6 +233,11 @@ pub struct FleetPlan {
     pub tour: Arc<Tour>,
     /// Start node of every robot, by agent id.
     pub origins: Vec<NodeId>,
+    /// The robots' nominal speed, m/s (MAGEC places out-of-sight peers by
+    /// dead reckoning at it).
+    pub speed_mps: f64,
+    /// MAGEC's actor, loaded and optimised once for the fleet's map and size.
+    pub policy: Option<Arc<Model>>,
 }
 
 impl FleetPlan {
@@ -221,7 +251,22 @@ impl FleetPlan {
         FleetPlan {
             tour: Arc::new(tour),
             origins,
+            speed_mps: NOMINAL_SPEED_MPS,
+            policy: None,
         }
+    }
+
+    /// The same plan with MAGEC's actor.
+    pub fn with_policy(self, model: Arc<Model>) -> FleetPlan {
+        FleetPlan {
+            policy: Some(model),
+            ..self
+        }
+    }
+
+    /// The same plan at another nominal speed.
+    pub fn with_speed(self, speed_mps: f64) -> FleetPlan {
+        FleetPlan { speed_mps, ..self }
     }
 
     /// Number of robots in the fleet at the start.
@@ -238,6 +283,18 @@ impl FleetPlan {
     }
 }
 
+/// The robots' speed in the MAGEC paper's experiments, m/s.
+pub const NOMINAL_SPEED_MPS: f64 = 0.52;
+
+/// Why a strategy could not be built.
+#[derive(Debug, thiserror::Error)]
+pub enum BuildError {
+    #[error("magec needs a trained model (an ONNX file) and none was given")]
+    NoModel,
+    #[error(transparent)]
+    Policy(#[from] PolicyError),
+}
+
 /// Builds the strategy of robot `agent`. `seed` drives its tie-breaking.
 pub fn build(
     kind: StrategyKind,
@@ -245,10 +302,10 @@ pub fn build(
     plan: &FleetPlan,
     agent: AgentId,
     seed: u64,
-) -> Box<dyn Strategy> {
+) -> Result<Box<dyn Strategy>, BuildError> {
     let rng = ChaCha8Rng::seed_from_u64(seed);
     let n = plan.fleet_size();
-    match kind {
+    Ok(match kind {
         StrategyKind::Random => Box::new(RandomWalk::new(rng)),
         StrategyKind::Cr => Box::new(ConscientiousReactive::new(rng)),
         StrategyKind::Hcr => Box::new(HeuristicConscientiousReactive::new(rng)),
@@ -260,7 +317,17 @@ pub fn build(
         StrategyKind::Dtag => Box::new(DtaGreedy::new(map, plan, agent)),
         StrategyKind::Dtap => Box::new(DtaAuction::new(map, plan, agent)),
         StrategyKind::Ahpa => Box::new(Ahpa::new(map, plan, agent)),
-    }
+        StrategyKind::Magec => {
+            let model = plan.policy.clone().ok_or(BuildError::NoModel)?;
+            Box::new(Magec::new(
+                model,
+                Selection::Greedy,
+                map.node_count(),
+                n,
+                plan.speed_mps,
+            )?)
+        }
+    })
 }
 
 /// The heuristic conscientious score of HCR and HPCC: nearness and idleness,
