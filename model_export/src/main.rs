@@ -235,8 +235,8 @@ struct ExportArgs {
 
 fn run_export(a: &ExportArgs) -> Result<(), String> {
     let learner = Learner::load(&a.checkpoint).map_err(|e| e.to_string())?;
-    let bytes = std::fs::read(&a.checkpoint)
-        .map_err(|e| format!("{}: {e}", a.checkpoint.display()))?;
+    let bytes =
+        std::fs::read(&a.checkpoint).map_err(|e| format!("{}: {e}", a.checkpoint.display()))?;
     let provenance = export::Provenance {
         checkpoint_sha256: export::sha256_hex(&bytes),
         training_command: a.training_command.clone(),
@@ -263,8 +263,8 @@ fn run_export(a: &ExportArgs) -> Result<(), String> {
             observations.len(),
             source
         );
-        let calibration =
-            export::quantise::calibrate(actor, &observations, description).map_err(|e| e.to_string())?;
+        let calibration = export::quantise::calibrate(actor, &observations, description)
+            .map_err(|e| e.to_string())?;
         export::export_int8(actor, &calibration, &provenance).map_err(|e| e.to_string())?
     } else {
         export::export_f32(actor, &provenance).map_err(|e| e.to_string())?

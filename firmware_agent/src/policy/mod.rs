@@ -32,7 +32,10 @@ pub const SHIPPED_MODELS: &[(&str, &[u8])] = &[
         "magec-lean-int8",
         include_bytes!("../../../models/magec-lean-int8.onnx"),
     ),
-    ("magec-lean", include_bytes!("../../../models/magec-lean.onnx")),
+    (
+        "magec-lean",
+        include_bytes!("../../../models/magec-lean.onnx"),
+    ),
 ];
 
 /// The default onboard policy.
@@ -169,8 +172,11 @@ impl Policy {
     /// Allocates the state and the input tensors.
     pub fn new(model: Arc<Model>, selection: Selection) -> Result<Policy, PolicyError> {
         let Capacity { nodes, edges } = model.capacity();
-        let state = TypedSimpleState::new(&model.plan).map_err(|e| PolicyError::Run(format!("{e:#}")))?;
-        let zeros = |dt: DatumType, shape: &[usize]| Arc::new(Tensor::zero_dt(dt, shape).expect("plain datum type"));
+        let state =
+            TypedSimpleState::new(&model.plan).map_err(|e| PolicyError::Run(format!("{e:#}")))?;
+        let zeros = |dt: DatumType, shape: &[usize]| {
+            Arc::new(Tensor::zero_dt(dt, shape).expect("plain datum type"))
+        };
         let inputs = [
             zeros(DatumType::F32, &[nodes, NODE_FEATURES]),
             zeros(DatumType::F32, &[edges, EDGE_FEATURES]),
@@ -209,12 +215,13 @@ impl Policy {
         let p = &self.probabilities;
         let valid = |a: usize| obs.action_mask[a];
         let choice = match self.selection {
-            Selection::Greedy => (0..MAX_DEGREE)
-                .filter(|&a| valid(a))
-                .fold(None, |best: Option<usize>, a| match best {
+            Selection::Greedy => (0..MAX_DEGREE).filter(|&a| valid(a)).fold(
+                None,
+                |best: Option<usize>, a| match best {
                     Some(b) if p[b] >= p[a] => Some(b),
                     _ => Some(a),
-                }),
+                },
+            ),
             Selection::Sample { .. } => {
                 let total: f32 = (0..MAX_DEGREE).filter(|&a| valid(a)).map(|a| p[a]).sum();
                 let mut draw = self.rng.random::<f32>() * total;
@@ -235,7 +242,10 @@ impl Policy {
     }
 
     /// The action probabilities for `obs` (masked slots 0).
-    pub fn probabilities(&mut self, obs: &ObservationView) -> Result<&[f32; MAX_DEGREE], PolicyError> {
+    pub fn probabilities(
+        &mut self,
+        obs: &ObservationView,
+    ) -> Result<&[f32; MAX_DEGREE], PolicyError> {
         self.fill(obs)?;
         self.run()?;
         Ok(&self.probabilities)
@@ -243,11 +253,18 @@ impl Policy {
 
     /// Writes `obs` into the padded input tensors.
     fn fill(&mut self, obs: &ObservationView) -> Result<(), PolicyError> {
-        let Capacity { nodes: cap_n, edges: cap_e } = self.model.capacity();
+        let Capacity {
+            nodes: cap_n,
+            edges: cap_e,
+        } = self.model.capacity();
         let edges = obs.edge_source.len();
         let misfit = |what: String| Err(PolicyError::Observation(what));
         if obs.nodes == 0 || obs.nodes >= cap_n {
-            return misfit(format!("{} rows; the plan holds 1..{}", obs.nodes, cap_n - 1));
+            return misfit(format!(
+                "{} rows; the plan holds 1..{}",
+                obs.nodes,
+                cap_n - 1
+            ));
         }
         if edges > cap_e {
             return misfit(format!("{edges} edges; the plan holds {cap_e}"));
@@ -259,7 +276,13 @@ impl Policy {
             return misfit("buffer lengths disagree with the row and edge counts".into());
         }
         let in_range = |i: &i64| (0..obs.nodes as i64).contains(i);
-        if !obs.edge_source.iter().chain(obs.edge_target).chain(obs.action_rows).all(in_range) {
+        if !obs
+            .edge_source
+            .iter()
+            .chain(obs.edge_target)
+            .chain(obs.action_rows)
+            .all(in_range)
+        {
             return misfit("an edge end or action row is not a row of the observation".into());
         }
         let spare = (cap_n - 1) as i64;
@@ -291,7 +314,9 @@ impl Policy {
     fn run(&mut self) -> Result<(), PolicyError> {
         let run_err = |e: TractError| PolicyError::Run(format!("{e:#}"));
         for (k, t) in self.inputs.iter().enumerate() {
-            self.state.set_input(k, TValue::from_const(t.clone())).map_err(run_err)?;
+            self.state
+                .set_input(k, TValue::from_const(t.clone()))
+                .map_err(run_err)?;
         }
         let result = self.state.exec().and_then(|()| {
             let out = self.state.output(0)?;

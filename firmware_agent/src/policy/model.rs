@@ -78,7 +78,11 @@ impl Model {
 
     /// As [`load`](Model::load), from the file's bytes; `origin` names them
     /// in errors.
-    pub fn from_bytes(bytes: &[u8], origin: &str, capacity: Capacity) -> Result<Model, PolicyError> {
+    pub fn from_bytes(
+        bytes: &[u8],
+        origin: &str,
+        capacity: Capacity,
+    ) -> Result<Model, PolicyError> {
         let start = Instant::now();
         let origin_s = origin.to_string();
         let proto = pb::ModelProto::decode(bytes).map_err(|e| PolicyError::Decode {
@@ -130,7 +134,11 @@ fn panic_message(panic: &Box<dyn std::any::Any + Send>) -> String {
 
 /// Reads the `magec.*` metadata and refuses a file built for another
 /// contract.
-fn read_info(proto: &pb::ModelProto, origin: &str, file_bytes: usize) -> Result<ModelInfo, PolicyError> {
+fn read_info(
+    proto: &pb::ModelProto,
+    origin: &str,
+    file_bytes: usize,
+) -> Result<ModelInfo, PolicyError> {
     let get = |key: &'static str| -> Result<&str, PolicyError> {
         proto
             .metadata_props
@@ -242,7 +250,10 @@ fn check_interface(proto: &pb::ModelProto, origin: &str) -> Result<(), PolicyErr
         .enumerate()
     {
         if input.name != *name {
-            return Err(bad(format!("input {k} is {:?}, expected {name:?}", input.name)));
+            return Err(bad(format!(
+                "input {k} is {:?}, expected {name:?}",
+                input.name
+            )));
         }
         let tensor = match input.r#type.as_ref().and_then(|t| t.value.as_ref()) {
             Some(pb::type_proto::Value::TensorType(t)) => t,

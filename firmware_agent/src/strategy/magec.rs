@@ -55,7 +55,14 @@ impl Magec {
     fn choose(&mut self, ctx: &Context) -> Result<NodeId, PolicyError> {
         let obs = self
             .observer
-            .observe(ctx.map, ctx.belief, ctx.now, ctx.agent, ctx.node, ctx.perception)
+            .observe(
+                ctx.map,
+                ctx.belief,
+                ctx.now,
+                ctx.agent,
+                ctx.node,
+                ctx.perception,
+            )
             .map_err(|e| PolicyError::Observation(e.to_string()))?;
         let action = self.policy.decide(obs)?;
         Ok(ctx

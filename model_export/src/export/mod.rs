@@ -107,8 +107,10 @@ pub fn actor_graph(
     let (n, e, g) = (Dim::Named("N"), Dim::Named("E"), Dim::Named("G"));
     let slots = Dim::Fixed(MAX_DEGREE);
     let names = contract::INPUTS;
-    let nf = w.g.input(names[0], DataType::Float, &[n, Dim::Fixed(NODE_FEATURES)]);
-    let ef = w.g.input(names[1], DataType::Float, &[e, Dim::Fixed(EDGE_FEATURES)]);
+    let nf =
+        w.g.input(names[0], DataType::Float, &[n, Dim::Fixed(NODE_FEATURES)]);
+    let ef =
+        w.g.input(names[1], DataType::Float, &[e, Dim::Fixed(EDGE_FEATURES)]);
     let source = w.g.input(names[2], DataType::Int64, &[e]);
     let target = w.g.input(names[3], DataType::Int64, &[e]);
     let rows = w.g.input(names[4], DataType::Int64, &[g, slots]);
@@ -159,7 +161,8 @@ pub fn actor_graph(
     let score = w.linear(&x, &actor.scorer_out, Stage::Scorer)?;
     let per_graph = w.g.i64s("shape", &[2], &[-1, MAX_DEGREE as i64]);
     let scores = w.g.op("Reshape", &[&score, &per_graph], &[]);
-    let mask_f = w.g.op("Cast", &[&mask], &[Attr::Int("to", DataType::Float as i64)]);
+    let mask_f =
+        w.g.op("Cast", &[&mask], &[Attr::Int("to", DataType::Float as i64)]);
     let mut x = w.g.op("Mul", &[&scores, &mask_f], &[]);
 
     // Selector and head.
@@ -167,12 +170,12 @@ pub fn actor_graph(
         let y = w.linear(&x, &block.linear, Stage::Selector)?;
         let y = w.g.op("Relu", &[&y], &[]);
         let d = block.norm.gamma.val().dims()[0];
-        let gamma = w.stored_vector(&host(&block.norm.gamma)?);
+        let gamma = w.g.f32s("b", &[d], &host(&block.norm.gamma)?);
         let beta = match &block.norm.beta {
             Some(b) => host(b)?,
             None => vec![0.0; d],
         };
-        let beta = w.stored_vector(&beta);
+        let beta = w.g.f32s("b", &[d], &beta);
         x = w.g.op(
             "LayerNormalization",
             &[&y, &gamma, &beta],
@@ -186,14 +189,24 @@ pub fn actor_graph(
     let masked = w.g.f32s("masked_logit", &[], &[MASKED_LOGIT]);
     let logits = w.g.op("Where", &[&mask, &head, &masked], &[]);
     let probabilities = w.g.op("Softmax", &[&logits], &[Attr::Int("axis", -1)]);
-    w.g.output(&probabilities, contract::OUTPUTS[0], DataType::Float, &[g, slots]);
+    w.g.output(
+        &probabilities,
+        contract::OUTPUTS[0],
+        DataType::Float,
+        &[g, slots],
+    );
     w.g.output(&logits, contract::OUTPUTS[1], DataType::Float, &[g, slots]);
     let probes = match mode {
         Mode::Probe => std::mem::take(&mut w.probes),
         Mode::F32 | Mode::Int8(_) => Vec::new(),
     };
     for (k, (p, width)) in probes.iter().enumerate() {
-        w.g.output(p, &format!("probe_{k}"), DataType::Float, &[Dim::Named("R"), Dim::Fixed(*width)]);
+        w.g.output(
+            p,
+            &format!("probe_{k}"),
+            DataType::Float,
+            &[Dim::Named("R"), Dim::Fixed(*width)],
+        );
     }
     Ok(w.g.into_model("magec_actor", metadata))
 }
@@ -253,7 +266,7 @@ impl Writer<'_> {
         };
         Ok(match bias {
             Some(b) => {
-                let b = self.stored_vector(&b);
+                let b = self.g.f32s("b", &[n], &b);
                 self.g.op("Add", &[&product, &b], &[])
             }
             None => product,
@@ -268,17 +281,10 @@ impl Writer<'_> {
                 let q = quantise::per_column(weight, k, n);
                 let wq = self.g.i8s("weight_q", &[k, n], &q.values);
                 let s = self.g.f32s("w_scale", &[n], &q.scales);
-                self.g.op("DequantizeLinear", &[&wq, &s], &[Attr::Int("axis", 1)])
+                self.g
+                    .op("DequantizeLinear", &[&wq, &s], &[Attr::Int("axis", 1)])
             }
             Mode::F32 | Mode::Probe => self.g.f32s("weight", &[k, n], weight),
-        }
-    }
-
-    /// A bias or LayerNorm vector: int8 in the file when writing int8 (one
-    /// symmetric scale), f32 otherwise.
-    fn stored_vector(&mut self, v: &[f32]) -> String {
-        match self.mode {
-            _ => self.g.f32s("b", &[v.len()], v),
         }
     }
 
@@ -304,7 +310,9 @@ impl Writer<'_> {
         let q = quantise::per_column(weight, k, n);
         let wq = self.g.i8s("weight_q", &[k, n], &q.values);
         let acc = self.g.op("MatMulInteger", &[&xq, &wq, &zp], &[]);
-        let acc_f = self.g.op("Cast", &[&acc], &[Attr::Int("to", DataType::Float as i64)]);
+        let acc_f = self
+            .g
+            .op("Cast", &[&acc], &[Attr::Int("to", DataType::Float as i64)]);
         let rescale: Vec<f32> = q.scales.iter().map(|s| s * scale).collect();
         let rescale = self.g.f32s("rescale", &[n], &rescale);
         Ok(self.g.op("Mul", &[&acc_f, &rescale], &[]))
@@ -337,7 +345,10 @@ pub fn metadata(
         .unwrap_or("custom");
     let mut m = vec![
         (contract::KEY_FORMAT, contract::FORMAT_ACTOR.to_string()),
-        (contract::KEY_OBSERVATION_VERSION, OBSERVATION_VERSION.to_string()),
+        (
+            contract::KEY_OBSERVATION_VERSION,
+            OBSERVATION_VERSION.to_string(),
+        ),
         (contract::KEY_MAX_DEGREE, MAX_DEGREE.to_string()),
         (contract::KEY_NODE_FEATURES, NODE_FEATURES.to_string()),
         (contract::KEY_EDGE_FEATURES, EDGE_FEATURES.to_string()),
@@ -346,9 +357,18 @@ pub fn metadata(
             contract::KEY_ACTOR,
             serde_json::to_string(config).unwrap_or_default(),
         ),
-        (contract::KEY_CHECKPOINT_SHA256, provenance.checkpoint_sha256.clone()),
-        (contract::KEY_TRAINING_COMMAND, provenance.training_command.clone()),
-        (contract::KEY_EXPORT_COMMAND, provenance.export_command.clone()),
+        (
+            contract::KEY_CHECKPOINT_SHA256,
+            provenance.checkpoint_sha256.clone(),
+        ),
+        (
+            contract::KEY_TRAINING_COMMAND,
+            provenance.training_command.clone(),
+        ),
+        (
+            contract::KEY_EXPORT_COMMAND,
+            provenance.export_command.clone(),
+        ),
         (contract::KEY_PRECISION, precision.to_string()),
     ];
     if let Some(c) = calibration {

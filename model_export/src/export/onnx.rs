@@ -59,7 +59,13 @@ impl Graph {
         self.outputs.push(value_info(name, dtype, dims));
     }
 
-    fn initializer(&mut self, prefix: &str, dtype: DataType, dims: &[usize], raw: Vec<u8>) -> String {
+    fn initializer(
+        &mut self,
+        prefix: &str,
+        dtype: DataType,
+        dims: &[usize],
+        raw: Vec<u8>,
+    ) -> String {
         let name = self.fresh(prefix);
         self.initializers.push(pb::TensorProto {
             name: name.clone(),

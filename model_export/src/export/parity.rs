@@ -19,7 +19,10 @@ pub type Probabilities = [f32; MAX_DEGREE];
 
 /// The ONNX actor's probabilities for every observation of `recording`,
 /// through the onboard runtime with a plan sized for the recording's map.
-pub fn onnx_probabilities(onnx: &[u8], recording: &Recording) -> Result<Vec<Probabilities>, ExportError> {
+pub fn onnx_probabilities(
+    onnx: &[u8],
+    recording: &Recording,
+) -> Result<Vec<Probabilities>, ExportError> {
     let capacity = Capacity::for_map(&recording.map, recording.agents);
     let model = Arc::new(Model::from_bytes(onnx, "exported actor", capacity)?);
     let mut policy = Policy::new(model, Selection::Greedy)?;
@@ -83,7 +86,11 @@ pub fn max_abs_diff(a: &[Probabilities], b: &[Probabilities]) -> f32 {
 
 /// Fraction of observations where the two lists pick the same greedy action.
 pub fn greedy_agreement(a: &[Probabilities], b: &[Probabilities]) -> f64 {
-    let same = a.iter().zip(b).filter(|(x, y)| greedy(x) == greedy(y)).count();
+    let same = a
+        .iter()
+        .zip(b)
+        .filter(|(x, y)| greedy(x) == greedy(y))
+        .count();
     same as f64 / a.len().max(1) as f64
 }
 
@@ -102,7 +109,10 @@ pub struct ParityReport(pub Vec<ParityRow>);
 
 impl std::fmt::Display for ParityReport {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        writeln!(f, "parity with the burn actor (probabilities through firmware_agent::policy):")?;
+        writeln!(
+            f,
+            "parity with the burn actor (probabilities through firmware_agent::policy):"
+        )?;
         for r in &self.0 {
             writeln!(
                 f,
@@ -118,7 +128,11 @@ impl std::fmt::Display for ParityReport {
 }
 
 /// Compares the file `onnx` with `actor` on every recording.
-pub fn check(actor: &Actor, onnx: &[u8], recordings: &[Recording]) -> Result<ParityReport, ExportError> {
+pub fn check(
+    actor: &Actor,
+    onnx: &[u8],
+    recordings: &[Recording],
+) -> Result<ParityReport, ExportError> {
     recordings
         .iter()
         .map(|r| {

@@ -49,7 +49,9 @@ pub struct QuantisedWeights {
 pub fn per_column(weight: &[f32], k: usize, n: usize) -> QuantisedWeights {
     let scales: Vec<f32> = (0..n)
         .map(|j| {
-            let m = (0..k).map(|i| weight[i * n + j].abs()).fold(0.0f32, f32::max);
+            let m = (0..k)
+                .map(|i| weight[i * n + j].abs())
+                .fold(0.0f32, f32::max);
             if m > 0.0 { m / 127.0 } else { 1.0 }
         })
         .collect();
@@ -111,12 +113,28 @@ pub fn run_batch(plan: &Arc<TypedSimplePlan>, obs: &ObsBatch) -> Result<Vec<Vec<
     let edges = obs.edge_source.len();
     let t = |r: TractResult<Tensor>| r.map_err(|e| format!("{e:#}"));
     let inputs: TVec<TValue> = tvec![
-        t(Tensor::from_shape(&[obs.nodes, NODE_FEATURES], &obs.node_features))?.into(),
-        t(Tensor::from_shape(&[edges, EDGE_FEATURES], &obs.edge_features))?.into(),
+        t(Tensor::from_shape(
+            &[obs.nodes, NODE_FEATURES],
+            &obs.node_features
+        ))?
+        .into(),
+        t(Tensor::from_shape(
+            &[edges, EDGE_FEATURES],
+            &obs.edge_features
+        ))?
+        .into(),
         t(Tensor::from_shape(&[edges], &obs.edge_source))?.into(),
         t(Tensor::from_shape(&[edges], &obs.edge_target))?.into(),
-        t(Tensor::from_shape(&[obs.graphs, MAX_DEGREE], &obs.action_rows))?.into(),
-        t(Tensor::from_shape(&[obs.graphs, MAX_DEGREE], &obs.action_mask))?.into(),
+        t(Tensor::from_shape(
+            &[obs.graphs, MAX_DEGREE],
+            &obs.action_rows
+        ))?
+        .into(),
+        t(Tensor::from_shape(
+            &[obs.graphs, MAX_DEGREE],
+            &obs.action_mask
+        ))?
+        .into(),
     ];
     let outputs = plan.run(inputs).map_err(|e| format!("{e:#}"))?;
     outputs

@@ -105,9 +105,13 @@ pub fn record(learner: &Learner, per_map: usize, seed: u64) -> Result<Vec<Record
                 seed: derive_seed(seed, 1000 * k as u64 + episode),
                 world: world.clone(),
             };
-            let r = rollout::run(&[e], &mut policy, false, true).map_err(|e| failed(e.to_string()))?;
+            let r =
+                rollout::run(&[e], &mut policy, false, true).map_err(|e| failed(e.to_string()))?;
             if r.decisions == 0 {
-                return Err(failed(format!("no decision in an episode on {}", map.name())));
+                return Err(failed(format!(
+                    "no decision in an episode on {}",
+                    map.name()
+                )));
             }
             observations.extend(r.trajectories.into_iter().flatten().map(|t| t.obs));
             episode += 1;

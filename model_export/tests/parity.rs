@@ -1,0 +1,157 @@
+//! The shipped ONNX actors compute what the trained checkpoint computes.
+//!
+//! Observations are recorded from simulated patrols with the shipped
+//! checkpoint (1,000 on Cumberland in the headline scenario, 1,000 on a
+//! training lattice; seed 0), then run through the onboard runtime
+//! (`firmware_agent::policy`, the padded plan the robot uses) and through
+//! burn.
+
+use std::path::Path;
+use std::sync::OnceLock;
+
+use model_export::export::parity::{
+    burn_probabilities, greedy_agreement, max_abs_diff, onnx_probabilities,
+};
+use model_export::export::record::{self, Recording};
+use model_export::export::{self, Provenance, quantise};
+use model_export::mappo::Learner;
+use prost::Message;
+use tract_onnx::pb;
+
+const CHECKPOINT: &str = concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/../models/magec-lean.safetensors"
+);
+const F32: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../models/magec-lean.onnx");
+const INT8: &str = concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/../models/magec-lean-int8.onnx"
+);
+
+fn learner() -> &'static Learner {
+    static L: OnceLock<Learner> = OnceLock::new();
+    L.get_or_init(|| Learner::load(Path::new(CHECKPOINT)).expect("shipped checkpoint loads"))
+}
+
+/// The recorded observations, shared by the tests (recording is seeded).
+fn recordings() -> &'static [Recording] {
+    static R: OnceLock<Vec<Recording>> = OnceLock::new();
+    R.get_or_init(|| record::record(learner(), 1000, 0).expect("recording runs"))
+}
+
+fn read(path: &str) -> Vec<u8> {
+    std::fs::read(path).expect("shipped model present")
+}
+
+#[test]
+fn recordings_cover_cumberland_and_a_training_lattice() {
+    let r = recordings();
+    assert_eq!(r.len(), 2);
+    assert_eq!(r[0].map.name(), "cumberland");
+    assert!(r[1].map.name().starts_with("lattice"));
+    for rec in r {
+        assert_eq!(rec.observations.len(), 1000);
+        assert!(rec.observations.iter().all(|o| o.graphs == 1));
+    }
+}
+
+#[test]
+fn f32_onnx_matches_burn_within_1e4() {
+    let onnx = read(F32);
+    for rec in recordings() {
+        let ours = onnx_probabilities(&onnx, rec).unwrap();
+        let theirs = burn_probabilities(learner().actor(), rec);
+        assert_eq!(ours.len(), 1000);
+        let d = max_abs_diff(&ours, &theirs);
+        eprintln!("{}: f32 max |Δp| = {d:.2e}", rec.map.name());
+        assert!(d <= 1e-4, "{}: max |Δp| = {d}", rec.map.name());
+        assert_eq!(greedy_agreement(&ours, &theirs), 1.0);
+    }
+}
+
+#[test]
+fn int8_picks_the_f32_action_on_99_percent() {
+    let (f32, int8) = (read(F32), read(INT8));
+    for rec in recordings() {
+        let a = onnx_probabilities(&f32, rec).unwrap();
+        let b = onnx_probabilities(&int8, rec).unwrap();
+        let agreement = greedy_agreement(&a, &b);
+        eprintln!(
+            "{}: int8 = f32 greedy action on {:.1} %",
+            rec.map.name(),
+            100.0 * agreement
+        );
+        assert!(agreement >= 0.99, "{}: {agreement}", rec.map.name());
+    }
+}
+
+/// The graph of a file without its metadata (which names the exporting
+/// command line).
+fn graph_of(bytes: &[u8]) -> pb::ModelProto {
+    let mut m = pb::ModelProto::decode(bytes).expect("ONNX");
+    m.metadata_props
+        .retain(|p| p.key != firmware_agent::policy::contract::KEY_EXPORT_COMMAND);
+    m
+}
+
+#[test]
+fn the_shipped_files_are_reproduced_by_the_exporter() {
+    let provenance = |f: &[u8]| {
+        let m = pb::ModelProto::decode(f).unwrap();
+        let get = |k: &str| {
+            m.metadata_props
+                .iter()
+                .find(|p| p.key == k)
+                .map(|p| p.value.clone())
+                .unwrap()
+        };
+        Provenance {
+            checkpoint_sha256: get(firmware_agent::policy::contract::KEY_CHECKPOINT_SHA256),
+            training_command: get(firmware_agent::policy::contract::KEY_TRAINING_COMMAND),
+            export_command: String::new(),
+        }
+    };
+    let checkpoint = std::fs::read(CHECKPOINT).unwrap();
+    let shipped_f32 = read(F32);
+    let p = provenance(&shipped_f32);
+    assert_eq!(p.checkpoint_sha256, export::sha256_hex(&checkpoint));
+    let f32 = export::export_f32(learner().actor(), &p).unwrap();
+    assert_eq!(graph_of(&f32), graph_of(&shipped_f32));
+
+    // The exporter's default calibration: 1,000 observations per map, seed 0
+    // (what `recordings()` holds).
+    let shipped_int8 = read(INT8);
+    let calibration = quantise::calibrate(
+        learner().actor(),
+        &record::all_observations(recordings()),
+        "2000 observations (model-export record --decisions 1000 --seed 0); activation min/max"
+            .into(),
+    )
+    .unwrap();
+    let int8 =
+        export::export_int8(learner().actor(), &calibration, &provenance(&shipped_int8)).unwrap();
+    assert_eq!(graph_of(&int8), graph_of(&shipped_int8));
+}
+
+#[test]
+fn the_int8_file_computes_in_int8_and_is_smaller() {
+    let m = pb::ModelProto::decode(read(INT8).as_slice()).unwrap();
+    let ops: Vec<&str> = m
+        .graph
+        .as_ref()
+        .unwrap()
+        .node
+        .iter()
+        .map(|n| n.op_type.as_str())
+        .collect();
+    let count = |op| ops.iter().filter(|&&o| o == op).count();
+    // The selector's two inner blocks and the head.
+    assert_eq!(count("MatMulInteger"), 3);
+    assert!(count("QuantizeLinear") >= 1);
+    let (a, b) = (read(F32).len(), read(INT8).len());
+    eprintln!(
+        "f32 {a} bytes, int8 {b} bytes ({:.1} %)",
+        100.0 * b as f64 / a as f64
+    );
+    assert!(b * 2 < a, "{b} vs {a}");
+}
