@@ -212,11 +212,17 @@ pub fn print_summary(sc: &Scenario, out: &RunOutput) {
             .join(", ")
             + " s"
     };
+    // The ONNX actor that decided (`hil-sim run --strategy magec`).
+    let strategy = if sc.strategy == StrategyKind::Magec {
+        format!("magec ({})", sc.model)
+    } else {
+        out.strategy.clone()
+    };
     println!(
         "{} · {} robots · {} · {} s at {} m/s · radius {} · comms {} % · attrition {} · seed {}",
         out.map,
         sc.agents,
-        out.strategy,
+        strategy,
         sc.duration_s,
         sc.speed_mps,
         radius,
