@@ -4,8 +4,9 @@
 //! (`firmware_agent::policy::contract`).
 //!
 //! The graph computes exactly [`Actor::forward`] followed by a softmax:
-//! per message-passing layer `ReLU(ScatterElements(h·W_r + b, target,
-//! Gather(h·W_node, source) + f_e·W_edge, reduction = add))`; the layers'
+//! per message-passing layer `ReLU(h·W_r + b + T·(Gather(h·W_node, source) +
+//! f_e·W_edge))`, `T` the `[N, E]` target incidence matrix (the sum over
+//! incoming edges that training does with a scatter-add); the layers'
 //! outputs at the action rows, concatenated and projected (JK); the scorer
 //! MLP; the masked scores through the selector's Linear → ReLU →
 //! `LayerNormalization` blocks; the head; masked slots set to
@@ -116,9 +117,22 @@ pub fn actor_graph(
     let rows = w.g.input(names[4], DataType::Int64, &[g, slots]);
     let mask = w.g.input(names[5], DataType::Bool, &[g, slots]);
 
-    // Message passing.
-    let axis1 = w.g.i64s("axes", &[1], &[1]);
-    let target_col = w.g.op("Unsqueeze", &[&target, &axis1], &[]);
+    // Message passing. The sum of each node's incoming messages is a
+    // product with the target incidence matrix `[N, E]` (1 where edge e ends
+    // at node i), built once: tract's ScatterElements walks the messages one
+    // element at a time with dynamic indices, which dominated the decision
+    // time on Cumberland.
+    let zero = w.g.i64s("c", &[], &[0]);
+    let one = w.g.i64s("c", &[], &[1]);
+    let axis0 = w.g.i64s("c", &[1], &[0]);
+    let axis1 = w.g.i64s("c", &[1], &[1]);
+    let shape = w.g.op("Shape", &[&nf], &[]);
+    let n_rows = w.g.op("Gather", &[&shape, &zero], &[Attr::Int("axis", 0)]);
+    let row_ids = w.g.op("Range", &[&zero, &n_rows, &one], &[]);
+    let row_col = w.g.op("Unsqueeze", &[&row_ids, &axis1], &[]);
+    let target_row = w.g.op("Unsqueeze", &[&target, &axis0], &[]);
+    let ends_here = w.g.op("Equal", &[&row_col, &target_row], &[]);
+    let incidence = w.g.op("Cast", &[&ends_here], &[Attr::Int("to", DataType::Float as i64)]);
     let mut h = nf;
     let mut layer_outputs = Vec::with_capacity(actor.layers.len());
     for layer in &actor.layers {
@@ -127,13 +141,8 @@ pub fn actor_graph(
         let from_source = w.g.op("Gather", &[&node, &source], &[Attr::Int("axis", 0)]);
         let edge = w.linear(&ef, &layer.lin_edge, Stage::Scorer)?;
         let messages = w.g.op("Add", &[&from_source, &edge], &[]);
-        let shape = w.g.op("Shape", &[&messages], &[]);
-        let index = w.g.op("Expand", &[&target_col, &shape], &[]);
-        let summed = w.g.op(
-            "ScatterElements",
-            &[&root, &index, &messages],
-            &[Attr::Int("axis", 0), Attr::Str("reduction", "add")],
-        );
+        let incoming = w.g.op("MatMul", &[&incidence, &messages], &[]);
+        let summed = w.g.op("Add", &[&root, &incoming], &[]);
         h = w.g.op("Relu", &[&summed], &[]);
         layer_outputs.push(h.clone());
     }

@@ -1,0 +1,345 @@
+//! Does a decision allocate? The observation builder promises it does not;
+//! the policy's own input filling is meant not to either, leaving only what
+//! tract allocates inside its run.
+//!
+//! A counting global allocator tallies, per thread, the allocations made
+//! while a closure runs. The test asserts that `Observation::build` makes
+//! none and prints the count per `Policy::decide` (our fill plus tract's
+//! run), with the sizes of its first allocations so a clone of an input
+//! tensor would stand out. `Policy::fill` is private, so the invariant it
+//! rests on (tract lets go of the inputs at `reset_turn`, and writing them
+//! then allocates nothing) is checked on tract directly, by the same steps.
+//! To see the numbers:
+//!
+//! ```text
+//! cargo test -p firmware_agent --test allocations -- --nocapture
+//! ```
+//!
+//! Own file, own process: the allocator is global, and keeping it out of
+//! the other tests keeps their timings honest.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+use std::path::Path;
+use std::sync::Arc;
+
+use firmware_agent::NodeId;
+use firmware_agent::belief::Belief;
+use firmware_agent::map::{Map, shipped};
+use firmware_agent::observation::{
+    EDGE_FEATURES, KnownAgent, Location, NODE_FEATURES, Observation, ObservationLimits,
+};
+use firmware_agent::policy::{Capacity, Model, Policy, Selection};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// Sizes of the first allocations kept per measurement.
+const KEPT: usize = 256;
+
+thread_local! {
+    // Const-initialised cells without destructors: reading them never
+    // allocates, so the allocator can use them.
+    static COUNTING: Cell<bool> = const { Cell::new(false) };
+    static ALLOCS: Cell<usize> = const { Cell::new(0) };
+    static BYTES: Cell<usize> = const { Cell::new(0) };
+    static SIZES: Cell<[usize; KEPT]> = const { Cell::new([0; KEPT]) };
+}
+
+/// `System`, counting the allocations (alloc, alloc_zeroed, realloc) of the
+/// thread that is counting.
+struct Counting;
+
+fn note(size: usize) {
+    let _ = COUNTING.try_with(|on| {
+        if on.get() {
+            let k = ALLOCS.get();
+            if k < KEPT {
+                let mut sizes = SIZES.get();
+                sizes[k] = size;
+                SIZES.set(sizes);
+            }
+            ALLOCS.set(k + 1);
+            BYTES.set(BYTES.get() + size);
+        }
+    });
+}
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        note(layout.size());
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
+        note(layout.size());
+        unsafe { System.alloc_zeroed(layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        note(new_size);
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+/// What one measured closure allocated.
+#[derive(Clone, Copy, Debug)]
+struct Tally {
+    allocs: usize,
+    bytes: usize,
+    /// Sizes of the first `KEPT` allocations.
+    sizes: [usize; KEPT],
+}
+
+fn counted<R>(f: impl FnOnce() -> R) -> (R, Tally) {
+    ALLOCS.set(0);
+    BYTES.set(0);
+    SIZES.set([0; KEPT]);
+    COUNTING.set(true);
+    let r = f();
+    COUNTING.set(false);
+    let tally = Tally {
+        allocs: ALLOCS.get(),
+        bytes: BYTES.get(),
+        sizes: SIZES.get(),
+    };
+    (r, tally)
+}
+
+const AGENTS: usize = 6;
+const DECISIONS: usize = 100;
+
+/// A seeded random walk of the fleet (see `tests/policy.rs`), with every
+/// buffer the observation reads allocated up front.
+struct World {
+    map: Map,
+    belief: Belief,
+    at: [NodeId; AGENTS],
+    heading: [NodeId; AGENTS],
+    now: f64,
+    rng: ChaCha8Rng,
+    observable: Vec<bool>,
+    peers: Vec<KnownAgent>,
+}
+
+impl World {
+    fn new(map: Map, seed: u64) -> World {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let n = map.node_count();
+        let at: [NodeId; AGENTS] = std::array::from_fn(|_| rng.random_range(0..n) as NodeId);
+        World {
+            heading: at,
+            belief: Belief::new(n),
+            observable: vec![false; n],
+            peers: Vec::with_capacity(AGENTS),
+            map,
+            at,
+            now: 0.0,
+            rng,
+        }
+    }
+
+    /// Every agent reaches its next node; the ego and the even peers' visits
+    /// are recorded; odd peers are shown halfway along their next edge.
+    fn step(&mut self) {
+        self.now += self.rng.random_range(1.0..20.0);
+        for k in 0..AGENTS {
+            self.at[k] = self.heading[k];
+            let ns = self.map.neighbours(self.at[k]);
+            self.heading[k] = ns[self.rng.random_range(0..ns.len())];
+            if k % 2 == 0 {
+                self.belief.record_visit(self.at[k], self.now);
+            }
+        }
+        self.observable.fill(false);
+        for &u in &self.at {
+            self.observable[u as usize] = true;
+        }
+        self.peers.clear();
+        for k in 1..AGENTS {
+            let (from, to) = (self.at[k], self.heading[k]);
+            let location = if k % 2 == 0 {
+                Location::AtNode(from)
+            } else {
+                let mid = (self.map.position(from).coords + self.map.position(to).coords) / 2.0;
+                Location::OnEdge {
+                    from,
+                    to,
+                    position: mid.into(),
+                }
+            };
+            self.peers.push(KnownAgent {
+                id: k as u16,
+                location,
+            });
+        }
+    }
+}
+
+/// Start-up (allocating freely), warm-up, then `DECISIONS` measured
+/// decisions; returns the last observation and the plan's capacity.
+fn measure(file: &str, label: &str) -> (Observation, Capacity) {
+    let map = shipped("cumberland").unwrap();
+    let capacity = Capacity::for_map(&map, AGENTS);
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../models")
+        .join(file);
+    let model = Arc::new(Model::load(&path, capacity).unwrap());
+    let mut policy = Policy::new(model, Selection::Greedy).unwrap();
+    let mut obs = Observation::new(ObservationLimits {
+        max_map_nodes: map.node_count(),
+        max_agents: AGENTS,
+    });
+    let mut world = World::new(map, 21);
+    let build = |world: &World, obs: &mut Observation| {
+        obs.build(
+            &world.map,
+            &world.belief,
+            world.now,
+            world.at[0],
+            &world.observable,
+            &world.peers,
+        )
+        .unwrap()
+    };
+    for _ in 0..3 {
+        world.step();
+        build(&world, &mut obs);
+        policy.decide(&obs).unwrap();
+    }
+
+    let mut decides = Vec::with_capacity(DECISIONS);
+    for d in 0..DECISIONS {
+        world.step();
+        let ((), b) = counted(|| build(&world, &mut obs));
+        assert_eq!(
+            b.allocs, 0,
+            "{label}: Observation::build allocated at decision {d}: {b:?}"
+        );
+        let (action, t) = counted(|| policy.decide(&obs).unwrap());
+        assert!(obs.action_mask[action]);
+        decides.push(t);
+    }
+
+    let counts: Vec<usize> = decides.iter().map(|t| t.allocs).collect();
+    let bytes: Vec<usize> = decides.iter().map(|t| t.bytes).collect();
+    let (lo, hi) = (counts.iter().min().unwrap(), counts.iter().max().unwrap());
+    println!(
+        "{label}: Observation::build: 0 allocations in {DECISIONS} builds; Policy::decide: \
+         {:.1} allocations ({lo}..={hi}), {:.0} bytes per decision on average",
+        counts.iter().sum::<usize>() as f64 / DECISIONS as f64,
+        bytes.iter().sum::<usize>() as f64 / DECISIONS as f64,
+    );
+    // `Policy::fill` writes node_features first: had tract kept the inputs,
+    // `Arc::make_mut` would clone it, a block of exactly this size.
+    let nf_bytes = capacity.nodes * NODE_FEATURES * 4;
+    let first = &decides[0];
+    let kept = &first.sizes[..first.allocs.min(KEPT)];
+    println!(
+        "{label}: one decide: first sizes {:?}…; blocks of node_features' size ({nf_bytes} B) among \
+         its first {}: {}",
+        &kept[..kept.len().min(12)],
+        kept.len(),
+        kept.iter().filter(|&&s| s == nf_bytes).count(),
+    );
+    (obs, capacity)
+}
+
+/// What `Policy::fill` relies on, checked on tract directly with the same
+/// plan and the same run sequence as `Policy::run` (its internals are
+/// private): after `reset_turn` tract holds no reference to the inputs, so
+/// `Arc::make_mut` writes them in place. Returns the allocations of one
+/// such write of all six inputs (expected 0).
+fn tract_lets_go_of_the_inputs(file: &str, obs: &Observation, capacity: Capacity) -> usize {
+    use tract_onnx::prelude::*;
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../models")
+        .join(file);
+    let (n, e) = (capacity.nodes, capacity.edges);
+    let d = firmware_agent::map::MAX_DEGREE;
+    let mut model = tract_onnx::onnx().model_for_path(path).unwrap();
+    let facts = [
+        f32::fact([n, NODE_FEATURES]),
+        f32::fact([e, EDGE_FEATURES]),
+        i64::fact([e]),
+        i64::fact([e]),
+        i64::fact([1, d]),
+        bool::fact([1, d]),
+    ];
+    for (k, fact) in facts.into_iter().enumerate() {
+        model = model.with_input_fact(k, fact.into()).unwrap();
+    }
+    let plan = model.into_optimized().unwrap().into_runnable().unwrap();
+    let mut state = TypedSimpleState::new(&plan).unwrap();
+    let zeros = |dt: DatumType, shape: &[usize]| Arc::new(Tensor::zero_dt(dt, shape).unwrap());
+    let mut inputs = [
+        zeros(DatumType::F32, &[n, NODE_FEATURES]),
+        zeros(DatumType::F32, &[e, EDGE_FEATURES]),
+        zeros(DatumType::I64, &[e]),
+        zeros(DatumType::I64, &[e]),
+        zeros(DatumType::I64, &[1, d]),
+        zeros(DatumType::Bool, &[1, d]),
+    ];
+    let write = |inputs: &mut [Arc<Tensor>; 6]| {
+        let v = obs.view();
+        let spare = (n - 1) as i64;
+        let [nf, ef, src, tgt, rows, mask] = inputs;
+        let mut t = Arc::make_mut(nf).try_as_plain_ram_mut().unwrap();
+        let t = t.as_slice_mut::<f32>().unwrap();
+        t[..v.node_features.len()].copy_from_slice(v.node_features);
+        t[v.node_features.len()..].fill(0.0);
+        let mut t = Arc::make_mut(ef).try_as_plain_ram_mut().unwrap();
+        let t = t.as_slice_mut::<f32>().unwrap();
+        t[..v.edge_features.len()].copy_from_slice(v.edge_features);
+        t[v.edge_features.len()..].fill(0.0);
+        for (t, real) in [(src, v.edge_source), (tgt, v.edge_target)] {
+            let mut t = Arc::make_mut(t).try_as_plain_ram_mut().unwrap();
+            let t = t.as_slice_mut::<i64>().unwrap();
+            t[..real.len()].copy_from_slice(real);
+            t[real.len()..].fill(spare);
+        }
+        let mut t = Arc::make_mut(rows).try_as_plain_ram_mut().unwrap();
+        t.as_slice_mut::<i64>()
+            .unwrap()
+            .copy_from_slice(v.action_rows);
+        let mut t = Arc::make_mut(mask).try_as_plain_ram_mut().unwrap();
+        t.as_slice_mut::<bool>()
+            .unwrap()
+            .copy_from_slice(v.action_mask);
+    };
+    let mut writes = 0;
+    for _ in 0..3 {
+        let ((), tally) = counted(|| write(&mut inputs));
+        writes = tally.allocs;
+        for (k, t) in inputs.iter().enumerate() {
+            state.set_input(k, TValue::from_const(t.clone())).unwrap();
+        }
+        state.exec().unwrap();
+        assert_eq!(state.output(0).unwrap().len(), d);
+        state.reset_turn().unwrap();
+        for (k, t) in inputs.iter().enumerate() {
+            assert_eq!(
+                Arc::strong_count(t),
+                1,
+                "tract still holds input {k} after reset_turn"
+            );
+        }
+    }
+    writes
+}
+
+#[test]
+fn a_decision_allocates_only_inside_tract() {
+    for (file, label) in [("magec-lean.onnx", "f32"), ("magec-lean-int8.onnx", "int8")] {
+        let (obs, capacity) = measure(file, label);
+        let writes = tract_lets_go_of_the_inputs(file, &obs, capacity);
+        println!(
+            "{label}: tract holds no input after reset_turn; writing all six inputs in place \
+             (as Policy::fill) made {writes} allocations"
+        );
+        assert_eq!(writes, 0, "{label}: writing the inputs allocated");
+    }
+}

@@ -1,0 +1,404 @@
+//! The onboard policy runtime against the shipped actors: they load, decide
+//! validly on real observations, agree with each other, and every broken
+//! file or misfit input is a typed [`PolicyError`], never a panic.
+//!
+//! Models are loaded once per precision (tract's optimisation is the slow
+//! part), so the whole file runs in a few seconds even in debug.
+
+use std::path::Path;
+use std::sync::{Arc, OnceLock};
+
+use firmware_agent::NodeId;
+use firmware_agent::belief::Belief;
+use firmware_agent::map::{MAX_DEGREE, Map, shipped};
+use firmware_agent::observation::{KnownAgent, Location, Observation, ObservationLimits};
+use firmware_agent::policy::{
+    Capacity, Model, Policy, PolicyError, Precision, Selection, contract,
+};
+use prost::Message;
+use rand::{Rng, RngCore, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use tract_onnx::pb;
+
+const F32_MODEL: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../models/magec-lean.onnx");
+const INT8_MODEL: &str = concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/../models/magec-lean-int8.onnx"
+);
+
+/// The ego and five peers, as in the reference's Cumberland runs.
+const AGENTS: usize = 6;
+
+fn cumberland() -> Map {
+    shipped("cumberland").expect("cumberland is shipped")
+}
+
+fn capacity() -> Capacity {
+    Capacity::for_map(&cumberland(), AGENTS)
+}
+
+/// The shipped actor of `precision`, loaded once for the whole file.
+fn model(precision: Precision) -> Arc<Model> {
+    static F32: OnceLock<Arc<Model>> = OnceLock::new();
+    static INT8: OnceLock<Arc<Model>> = OnceLock::new();
+    let (cell, path) = match precision {
+        Precision::F32 => (&F32, F32_MODEL),
+        Precision::Int8 => (&INT8, INT8_MODEL),
+    };
+    cell.get_or_init(|| {
+        Arc::new(Model::load(Path::new(path), capacity()).expect("shipped model loads"))
+    })
+    .clone()
+}
+
+/// A seeded random walk of the fleet on Cumberland: every step each agent
+/// reaches the node it was heading for and picks a random neighbour next.
+/// The ego (agent 0) records its own visits; the even peers' visits reach it
+/// too (as radio reports), the odd ones' do not, so idleness varies.
+struct World {
+    map: Map,
+    belief: Belief,
+    at: [NodeId; AGENTS],
+    heading: [NodeId; AGENTS],
+    now: f64,
+    steps: usize,
+    rng: ChaCha8Rng,
+    observable: Vec<bool>,
+    peers: Vec<KnownAgent>,
+}
+
+impl World {
+    fn new(seed: u64) -> World {
+        let map = cumberland();
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let n = map.node_count();
+        let at: [NodeId; AGENTS] = std::array::from_fn(|_| rng.random_range(0..n) as NodeId);
+        let heading = at.map(|u| random_neighbour(&map, u, &mut rng));
+        let mut world = World {
+            belief: Belief::new(n),
+            observable: vec![false; n],
+            peers: Vec::with_capacity(AGENTS),
+            map,
+            at,
+            heading,
+            now: 0.0,
+            steps: 0,
+            rng,
+        };
+        world.refresh();
+        world
+    }
+
+    fn step(&mut self) {
+        self.now += self.rng.random_range(1.0..20.0);
+        self.steps += 1;
+        for k in 0..AGENTS {
+            self.at[k] = self.heading[k];
+            self.heading[k] = random_neighbour(&self.map, self.at[k], &mut self.rng);
+            if k % 2 == 0 {
+                self.belief.record_visit(self.at[k], self.now);
+            }
+        }
+        self.refresh();
+    }
+
+    /// What the ego sees: nodes at or next to any agent; peers alternate
+    /// between standing at a node and being halfway along an edge.
+    fn refresh(&mut self) {
+        self.observable.fill(false);
+        for &u in &self.at {
+            self.observable[u as usize] = true;
+            for &v in self.map.neighbours(u) {
+                self.observable[v as usize] = true;
+            }
+        }
+        self.peers.clear();
+        for k in 1..AGENTS {
+            let (from, to) = (self.at[k], self.heading[k]);
+            let location = if (k + self.steps).is_multiple_of(2) {
+                Location::AtNode(from)
+            } else {
+                let position =
+                    (self.map.position(from).coords + self.map.position(to).coords) / 2.0;
+                Location::OnEdge {
+                    from,
+                    to,
+                    position: position.into(),
+                }
+            };
+            self.peers.push(KnownAgent {
+                id: k as u16,
+                location,
+            });
+        }
+    }
+
+    fn build(&self, obs: &mut Observation) {
+        obs.build(
+            &self.map,
+            &self.belief,
+            self.now,
+            self.at[0],
+            &self.observable,
+            &self.peers,
+        )
+        .expect("observation builds");
+    }
+}
+
+fn random_neighbour(map: &Map, u: NodeId, rng: &mut ChaCha8Rng) -> NodeId {
+    let ns = map.neighbours(u);
+    ns[rng.random_range(0..ns.len())]
+}
+
+fn observation() -> Observation {
+    Observation::new(ObservationLimits {
+        max_map_nodes: cumberland().node_count(),
+        max_agents: AGENTS,
+    })
+}
+
+/// The lowest most probable valid slot (what `Selection::Greedy` promises).
+fn argmax(p: &[f32; MAX_DEGREE], mask: &[bool; MAX_DEGREE]) -> usize {
+    (0..MAX_DEGREE)
+        .filter(|&a| mask[a])
+        .fold(None, |best: Option<usize>, a| match best {
+            Some(b) if p[b] >= p[a] => Some(b),
+            _ => Some(a),
+        })
+        .expect("a valid slot")
+}
+
+#[test]
+fn shipped_models_load_and_decide_validly() {
+    let mut world = World::new(1);
+    for _ in 0..5 {
+        world.step();
+    }
+    let mut obs = observation();
+    world.build(&mut obs);
+    assert!(obs.action_count() > 0);
+    for (precision, path) in [(Precision::F32, F32_MODEL), (Precision::Int8, INT8_MODEL)] {
+        let model = model(precision);
+        let info = model.info();
+        assert_eq!(info.precision, precision);
+        assert_eq!(
+            info.file_bytes as u64,
+            std::fs::metadata(path).unwrap().len()
+        );
+        assert_eq!(model.capacity(), capacity());
+        assert!(model.load_time().as_nanos() > 0);
+
+        let mut policy = Policy::new(model.clone(), Selection::Greedy).unwrap();
+        let action = policy.decide(&obs).unwrap();
+        assert!(
+            action < MAX_DEGREE && obs.action_mask[action],
+            "{precision:?}: slot {action}"
+        );
+
+        let p = *policy.probabilities(&obs.view()).unwrap();
+        let sum: f32 = p.iter().sum();
+        assert!(
+            (sum - 1.0).abs() <= 1e-5,
+            "{precision:?}: probabilities sum to {sum}"
+        );
+        for (a, (&p, &valid)) in p.iter().zip(&obs.action_mask).enumerate() {
+            if valid {
+                assert!((0.0..=1.0).contains(&p), "{precision:?}: p[{a}] = {p}");
+            } else {
+                assert_eq!(p, 0.0, "{precision:?}: masked slot {a} has {p}");
+            }
+        }
+    }
+}
+
+/// The shipped f32 file, decoded.
+fn shipped_proto() -> pb::ModelProto {
+    pb::ModelProto::decode(std::fs::read(F32_MODEL).unwrap().as_slice()).unwrap()
+}
+
+fn load_bytes(bytes: &[u8]) -> Result<Model, PolicyError> {
+    Model::from_bytes(bytes, "test bytes", capacity())
+}
+
+/// Not an actor file: either not a protobuf at all, or one that happens to
+/// decode (an empty message is a valid, empty model) but says nothing.
+fn assert_not_an_actor(err: &PolicyError, what: &str) {
+    let text = err.to_string();
+    match err {
+        PolicyError::Decode { .. } => {
+            assert!(text.contains("not an ONNX protobuf"), "{what}: {text}")
+        }
+        PolicyError::Metadata { key, .. } => {
+            assert_eq!(*key, contract::KEY_FORMAT, "{what}: {text}");
+            assert!(
+                text.contains(contract::KEY_FORMAT) && text.contains("missing"),
+                "{what}: {text}"
+            );
+        }
+        other => panic!("{what}: expected Decode or Metadata, got {other:?}"),
+    }
+    assert!(
+        text.contains("test bytes"),
+        "{what}: {text} does not name the origin"
+    );
+}
+
+#[test]
+fn undecodable_bytes_are_typed_errors() {
+    assert_not_an_actor(&load_bytes(&[]).unwrap_err(), "empty");
+
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    for len in [1, 16, 1000, 100_000] {
+        let mut bytes = vec![0u8; len];
+        rng.fill_bytes(&mut bytes);
+        assert_not_an_actor(
+            &load_bytes(&bytes).unwrap_err(),
+            &format!("{len} random bytes"),
+        );
+    }
+
+    let shipped = std::fs::read(F32_MODEL).unwrap();
+    let err = load_bytes(&shipped[..shipped.len() / 2]).unwrap_err();
+    assert!(
+        matches!(err, PolicyError::Decode { .. }),
+        "truncated: {err:?}"
+    );
+    let text = err.to_string();
+    assert!(
+        text.contains("test bytes") && text.contains("not an ONNX protobuf"),
+        "{text}"
+    );
+}
+
+#[test]
+fn another_observation_version_is_refused() {
+    let mut proto = shipped_proto();
+    let entry = proto
+        .metadata_props
+        .iter_mut()
+        .find(|p| p.key == contract::KEY_OBSERVATION_VERSION)
+        .expect("the shipped file records its observation version");
+    entry.value = "999".into();
+    let err = load_bytes(&proto.encode_to_vec()).unwrap_err();
+    match &err {
+        PolicyError::ObservationVersion { found, .. } => assert_eq!(*found, 999),
+        other => panic!("expected ObservationVersion, got {other:?}"),
+    }
+    let text = err.to_string();
+    assert!(text.contains("observation version 999"), "{text}");
+}
+
+#[test]
+fn a_renamed_input_is_a_graph_error() {
+    let mut proto = shipped_proto();
+    let graph = proto.graph.as_mut().unwrap();
+    let input = graph
+        .input
+        .iter_mut()
+        .find(|i| i.name == contract::INPUTS[contract::EDGE_SOURCE_INPUT])
+        .unwrap();
+    input.name = "edge_origin".into();
+    let err = load_bytes(&proto.encode_to_vec()).unwrap_err();
+    assert!(matches!(err, PolicyError::Graph { .. }), "{err:?}");
+    let text = err.to_string();
+    assert!(
+        text.contains("edge_origin") && text.contains("edge_source"),
+        "{text}"
+    );
+}
+
+#[test]
+fn missing_metadata_is_a_metadata_error() {
+    let mut proto = shipped_proto();
+    proto
+        .metadata_props
+        .retain(|p| p.key != contract::KEY_PRESET);
+    let err = load_bytes(&proto.encode_to_vec()).unwrap_err();
+    match &err {
+        PolicyError::Metadata { key, .. } => assert_eq!(*key, contract::KEY_PRESET),
+        other => panic!("expected Metadata, got {other:?}"),
+    }
+    let text = err.to_string();
+    assert!(
+        text.contains(contract::KEY_PRESET) && text.contains("missing"),
+        "{text}"
+    );
+}
+
+#[test]
+fn a_missing_file_is_an_io_error() {
+    let path = Path::new(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../models/no-such-actor.onnx"
+    ));
+    let err = Model::load(path, capacity()).unwrap_err();
+    assert!(matches!(err, PolicyError::Io { .. }), "{err:?}");
+    assert!(err.to_string().contains("no-such-actor.onnx"), "{err}");
+}
+
+#[test]
+fn an_observation_larger_than_the_plan_is_refused() {
+    // A plan for the ego and one peer; the observation has five peers.
+    let small = Capacity::for_map(&cumberland(), 2);
+    let model =
+        Arc::new(Model::from_bytes(&std::fs::read(F32_MODEL).unwrap(), "f32", small).unwrap());
+    let mut policy = Policy::new(model, Selection::Greedy).unwrap();
+    let mut obs = observation();
+    World::new(2).build(&mut obs);
+    let err = policy.decide(&obs).unwrap_err();
+    assert!(matches!(err, PolicyError::Observation(_)), "{err:?}");
+    assert!(err.to_string().contains("does not fit the plan"), "{err}");
+}
+
+/// Decisions of `policy` along 200 steps of the walk from `seed`.
+fn decisions(policy: &mut Policy, seed: u64) -> Vec<usize> {
+    let mut world = World::new(seed);
+    let mut obs = observation();
+    (0..200)
+        .map(|_| {
+            world.step();
+            world.build(&mut obs);
+            policy.decide(&obs).unwrap()
+        })
+        .collect()
+}
+
+#[test]
+fn sampling_is_reproducible_and_greedy_is_the_argmax() {
+    let model = model(Precision::F32);
+    let sample = |seed| Policy::new(model.clone(), Selection::Sample { seed }).unwrap();
+    let a = decisions(&mut sample(11), 3);
+    let b = decisions(&mut sample(11), 3);
+    let c = decisions(&mut sample(12), 3);
+    assert_eq!(a, b, "the same seed gave different decisions");
+    assert_ne!(a, c, "seeds 11 and 12 gave the same 200 decisions");
+
+    let mut greedy = Policy::new(model, Selection::Greedy).unwrap();
+    let mut world = World::new(4);
+    let mut obs = observation();
+    for _ in 0..200 {
+        world.step();
+        world.build(&mut obs);
+        let p = *greedy.probabilities(&obs.view()).unwrap();
+        assert_eq!(greedy.decide(&obs).unwrap(), argmax(&p, &obs.action_mask));
+    }
+}
+
+#[test]
+fn f32_and_int8_mostly_agree() {
+    let mut f32 = Policy::new(model(Precision::F32), Selection::Greedy).unwrap();
+    let mut int8 = Policy::new(model(Precision::Int8), Selection::Greedy).unwrap();
+    let mut world = World::new(5);
+    let mut obs = observation();
+    let total = 300;
+    let agree = (0..total)
+        .filter(|_| {
+            world.step();
+            world.build(&mut obs);
+            f32.decide(&obs).unwrap() == int8.decide(&obs).unwrap()
+        })
+        .count();
+    println!("f32 and int8 agree on {agree} of {total} greedy decisions");
+    assert!(agree * 100 >= total * 95, "only {agree} of {total} agree");
+}
