@@ -132,7 +132,11 @@ pub fn actor_graph(
     let row_col = w.g.op("Unsqueeze", &[&row_ids, &axis1], &[]);
     let target_row = w.g.op("Unsqueeze", &[&target, &axis0], &[]);
     let ends_here = w.g.op("Equal", &[&row_col, &target_row], &[]);
-    let incidence = w.g.op("Cast", &[&ends_here], &[Attr::Int("to", DataType::Float as i64)]);
+    let incidence = w.g.op(
+        "Cast",
+        &[&ends_here],
+        &[Attr::Int("to", DataType::Float as i64)],
+    );
     let mut h = nf;
     let mut layer_outputs = Vec::with_capacity(actor.layers.len());
     for layer in &actor.layers {
