@@ -165,9 +165,9 @@ mod tests {
         let (s, z) = ActivationRange { lo: 0.0, hi: 2.55 }.uint8_params();
         assert!((s - 0.01).abs() < 1e-7);
         assert_eq!(z, 0);
-        let (s, z) = ActivationRange { lo: -1.0, hi: 1.0 }.uint8_params();
-        assert!((s - 2.0 / 255.0).abs() < 1e-7);
-        assert_eq!(z, 128);
+        let (s, z) = ActivationRange { lo: -1.0, hi: 3.0 }.uint8_params();
+        assert!((s - 4.0 / 255.0).abs() < 1e-7);
+        assert_eq!(z, 64); // 63.75 rounded: -1 maps to 0 within half a step
         // A range away from zero still includes it.
         let (_, z) = ActivationRange { lo: 1.0, hi: 2.0 }.uint8_params();
         assert_eq!(z, 0);
