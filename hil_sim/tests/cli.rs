@@ -82,6 +82,14 @@ fn bad_input_gives_one_clear_line_and_a_failure_code() {
         (vec!["run", "--duration", "0"], "--duration"),
         (vec!["run", "--map", "/nonexistent/x.graph"], "cannot read"),
         (vec!["run", "--bogus"], "--bogus"),
+        (
+            vec!["run", "--strategy", "magec", "--model", "/nonexistent.onnx"],
+            "/nonexistent.onnx",
+        ),
+        (
+            vec!["run", "--strategy", "magec", "--model", "Cargo.toml"],
+            "not an ONNX protobuf",
+        ),
     ] {
         let (code, stdout, stderr) = hil_sim(&args);
         assert_ne!(code, 0, "{args:?}");

@@ -29,6 +29,18 @@ struct Cli {
     command: Command,
 }
 
+/// The trained checkpoint a command reads.
+#[derive(clap::Args)]
+struct CheckpointArg {
+    /// A checkpoint written by `model-export train`.
+    #[arg(
+        long = "checkpoint",
+        value_name = "FILE",
+        default_value = "models/magec-lean.safetensors"
+    )]
+    path: PathBuf,
+}
+
 #[derive(Subcommand)]
 enum Command {
     /// Train with MAPPO as a TOML config says (see model_export/configs/).
@@ -44,42 +56,12 @@ enum Command {
     },
     /// Write a checkpoint's actor as ONNX for the onboard runtime (f32, or
     /// int8 with activation scales calibrated on recorded observations).
-    Export {
-        #[arg(
-            long,
-            value_name = "FILE",
-            default_value = "models/magec-lean.safetensors"
-        )]
-        checkpoint: PathBuf,
-        /// The ONNX file to write.
-        #[arg(long, value_name = "FILE")]
-        out: PathBuf,
-        /// int8 products (MatMulInteger) instead of f32.
-        #[arg(long)]
-        int8: bool,
-        /// Observations to calibrate on (`model-export record`); by default
-        /// they are recorded now with --calibration-seed.
-        #[arg(long, value_name = "FILE")]
-        calibration: Option<PathBuf>,
-        /// Seed of the calibration patrols recorded when --calibration is not given.
-        #[arg(long, default_value_t = 0)]
-        calibration_seed: u64,
-        /// Observations per map recorded for calibration.
-        #[arg(long, default_value_t = 1000)]
-        calibration_decisions: usize,
-        /// The command that trained the checkpoint (written into the file's metadata).
-        #[arg(long, default_value = "not recorded")]
-        training_command: String,
-    },
+    Export(ExportArgs),
     /// Record observations from simulated patrols (Cumberland headline
     /// scenario and a training lattice) for calibration and parity checks.
     Record {
-        #[arg(
-            long,
-            value_name = "FILE",
-            default_value = "models/magec-lean.safetensors"
-        )]
-        checkpoint: PathBuf,
+        #[command(flatten)]
+        checkpoint: CheckpointArg,
         /// JSON file to write.
         #[arg(long, value_name = "FILE")]
         out: PathBuf,
@@ -92,12 +74,8 @@ enum Command {
     /// Run a checkpoint's actor greedily on a scenario (the flags and
     /// defaults of `hil-sim run`).
     Eval {
-        #[arg(
-            long,
-            value_name = "FILE",
-            default_value = "models/magec-lean.safetensors"
-        )]
-        checkpoint: PathBuf,
+        #[command(flatten)]
+        checkpoint: CheckpointArg,
         /// Sample actions from the policy (seeded by --seed) instead of taking the most likely.
         #[arg(long)]
         sample: bool,
@@ -119,35 +97,19 @@ fn main() -> ExitCode {
             out,
             resume,
         } => run_train(&config, &out, resume.as_deref()),
-        Command::Export {
-            checkpoint,
-            out,
-            int8,
-            calibration,
-            calibration_seed,
-            calibration_decisions,
-            training_command,
-        } => run_export(&ExportArgs {
-            checkpoint,
-            out,
-            int8,
-            calibration,
-            calibration_seed,
-            calibration_decisions,
-            training_command,
-        }),
+        Command::Export(a) => run_export(&a),
         Command::Record {
             checkpoint,
             out,
             decisions,
             seed,
-        } => run_record(&checkpoint, &out, decisions, seed),
+        } => run_record(&checkpoint.path, &out, decisions, seed),
         Command::Eval {
             checkpoint,
             sample,
             scenario,
             report,
-        } => run_eval(&checkpoint, !sample, &scenario, &report),
+        } => run_eval(&checkpoint.path, !sample, &scenario, &report),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -223,20 +185,35 @@ fn run_eval(
     report(&scenario, &out, report_args)
 }
 
+#[derive(clap::Args)]
 struct ExportArgs {
-    checkpoint: PathBuf,
+    #[command(flatten)]
+    checkpoint: CheckpointArg,
+    /// The ONNX file to write.
+    #[arg(long, value_name = "FILE")]
     out: PathBuf,
+    /// int8 weights, and int8 compute (MatMulInteger) after the scores; see `model_export::export`.
+    #[arg(long)]
     int8: bool,
+    /// Observations to calibrate on (`model-export record`); by default
+    /// they are recorded now with --calibration-seed.
+    #[arg(long, value_name = "FILE")]
     calibration: Option<PathBuf>,
+    /// Seed of the calibration patrols recorded when --calibration is not given.
+    #[arg(long, default_value_t = 0)]
     calibration_seed: u64,
+    /// Observations per map recorded for calibration.
+    #[arg(long, default_value_t = 1000)]
     calibration_decisions: usize,
+    /// The command that trained the checkpoint (written into the file's metadata).
+    #[arg(long, default_value = "not recorded")]
     training_command: String,
 }
 
 fn run_export(a: &ExportArgs) -> Result<(), String> {
-    let learner = Learner::load(&a.checkpoint).map_err(|e| e.to_string())?;
-    let bytes =
-        std::fs::read(&a.checkpoint).map_err(|e| format!("{}: {e}", a.checkpoint.display()))?;
+    let learner = Learner::load(&a.checkpoint.path).map_err(|e| e.to_string())?;
+    let bytes = std::fs::read(&a.checkpoint.path)
+        .map_err(|e| format!("{}: {e}", a.checkpoint.path.display()))?;
     let provenance = export::Provenance {
         checkpoint_sha256: export::sha256_hex(&bytes),
         training_command: a.training_command.clone(),

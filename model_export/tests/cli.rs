@@ -60,10 +60,81 @@ fn bad_input_gives_one_clear_line() {
             "README.md",
         ),
         (vec!["eval", "--bogus"], "--bogus"),
+        (
+            vec![
+                "export",
+                "--int8",
+                "--calibration",
+                "/nonexistent.json",
+                "--out",
+                "/tmp/x.onnx",
+            ],
+            "/nonexistent.json",
+        ),
+        (
+            vec![
+                "export",
+                "--int8",
+                "--calibration",
+                "README.md",
+                "--out",
+                "/tmp/x.onnx",
+            ],
+            "not a recording",
+        ),
+        (
+            vec!["export", "--out", "/nonexistent-dir/x.onnx"],
+            "/nonexistent-dir",
+        ),
     ] {
         let (code, _, stderr) = model_export(&args);
         assert_ne!(code, 0, "{args:?}");
         assert_eq!(stderr.trim().lines().count(), 1, "{args:?}: {stderr}");
         assert!(stderr.contains(needle), "{args:?}: {stderr}");
     }
+}
+
+#[test]
+fn record_then_export_int8_from_the_recording() {
+    let dir = std::env::temp_dir().join(format!("magec-export-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let (obs, onnx) = (dir.join("obs.json"), dir.join("actor-int8.onnx"));
+    let (code, _, stderr) = model_export(&[
+        "record",
+        "--decisions",
+        "50",
+        "--out",
+        obs.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{stderr}");
+    let (code, _, stderr) = model_export(&[
+        "export",
+        "--int8",
+        "--calibration",
+        obs.to_str().unwrap(),
+        "--out",
+        onnx.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{stderr}");
+    // The export reports its parity on the recording, map by map.
+    assert!(
+        stderr.contains("cumberland") && stderr.contains("same greedy action"),
+        "{stderr}"
+    );
+    let map = firmware_agent::map::shipped("cumberland").unwrap();
+    let capacity = firmware_agent::policy::Capacity::for_map(&map, 6);
+    let model = firmware_agent::policy::Model::load(&onnx, capacity).expect("the runtime loads it");
+    assert_eq!(
+        model.info().precision,
+        firmware_agent::policy::Precision::Int8
+    );
+    assert!(
+        model
+            .info()
+            .calibration
+            .as_deref()
+            .unwrap_or("")
+            .contains("100 observations")
+    );
+    std::fs::remove_dir_all(&dir).ok();
 }

@@ -142,21 +142,16 @@ pub enum StrategyKind {
 }
 
 impl StrategyKind {
-    /// Every strategy, MAGEC last.
-    pub const ALL: [StrategyKind; 12] = [
-        StrategyKind::Random,
-        StrategyKind::Cr,
-        StrategyKind::Hcr,
-        StrategyKind::Hpcc,
-        StrategyKind::Cyclic,
-        StrategyKind::Gbs,
-        StrategyKind::Sebs,
-        StrategyKind::Cbls,
-        StrategyKind::Dtag,
-        StrategyKind::Dtap,
-        StrategyKind::Ahpa,
-        StrategyKind::Magec,
-    ];
+    /// Every strategy: the classic ones, then MAGEC.
+    pub const ALL: [StrategyKind; 12] = {
+        let mut all = [StrategyKind::Magec; 12];
+        let mut i = 0;
+        while i < StrategyKind::CLASSIC.len() {
+            all[i] = StrategyKind::CLASSIC[i];
+            i += 1;
+        }
+        all
+    };
 
     /// The classic (hand-written) strategies: every one but MAGEC.
     pub const CLASSIC: [StrategyKind; 11] = [
