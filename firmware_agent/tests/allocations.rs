@@ -343,3 +343,47 @@ fn a_decision_allocates_only_inside_tract() {
         assert_eq!(writes, 0, "{label}: writing the inputs allocated");
     }
 }
+
+/// The robot's whole observation path (`Observer::observe`: perception,
+/// peers placed from their reports, the build) allocates nothing either.
+#[test]
+fn observing_allocates_nothing() {
+    use firmware_agent::observation::Observer;
+    use firmware_agent::strategy::Blind;
+    let map = shipped("cumberland").unwrap();
+    let limits = ObservationLimits {
+        max_map_nodes: map.node_count(),
+        max_agents: AGENTS,
+    };
+    let mut observer = Observer::new(limits, 0.52);
+    let mut belief = Belief::with_fleet(map.node_count(), AGENTS);
+    let mut total = 0;
+    for k in 0..100u16 {
+        let now = 10.0 * k as f64;
+        let node = k % map.node_count() as u16;
+        belief.record_visit(node, now);
+        // A peer's intent: it places that peer on an edge by dead reckoning.
+        let peer = 1 + k % (AGENTS as u16 - 1);
+        let next = map.neighbours(node)[0];
+        belief.note_peer(
+            peer,
+            &proto::Body::Intent {
+                node,
+                next,
+                time_s: now,
+            },
+            now,
+        );
+        let (r, t) = counted(|| {
+            observer
+                .observe(&map, &belief, now + 5.0, 0, node, &Blind)
+                .map(|_| ())
+        });
+        r.unwrap();
+        total += t.allocs;
+    }
+    assert_eq!(
+        total, 0,
+        "Observer::observe allocated {total} times in 100 decisions"
+    );
+}
