@@ -3,12 +3,11 @@
 //! tract allocates inside its run.
 //!
 //! A counting global allocator tallies, per thread, the allocations made
-//! while a closure runs. The test asserts that `Observation::build` makes
-//! none and prints the count per `Policy::decide` (our fill plus tract's
-//! run), with the sizes of its first allocations so a clone of an input
-//! tensor would stand out. `Policy::fill` is private, so the invariant it
-//! rests on (tract lets go of the inputs at `reset_turn`, and writing them
-//! then allocates nothing) is checked on tract directly, by the same steps.
+//! while a closure runs. The test asserts that `Observation::build` and
+//! `Policy::set_inputs` (run right after a decision, when tract must have let
+//! go of the inputs, or they would be copied) make none, and prints the count
+//! per `Policy::decide` (our input filling plus tract's run), with the sizes
+//! of its first allocations so a clone of an input tensor would stand out.
 //! To see the numbers:
 //!
 //! ```text
@@ -27,7 +26,7 @@ use firmware_agent::NodeId;
 use firmware_agent::belief::Belief;
 use firmware_agent::map::{Map, shipped};
 use firmware_agent::observation::{
-    EDGE_FEATURES, KnownAgent, Location, NODE_FEATURES, Observation, ObservationLimits,
+    KnownAgent, Location, NODE_FEATURES, Observation, ObservationLimits,
 };
 use firmware_agent::policy::{Capacity, Model, Policy, Selection};
 use rand::{Rng, SeedableRng};
@@ -180,8 +179,10 @@ impl World {
 }
 
 /// Start-up (allocating freely), warm-up, then `DECISIONS` measured
-/// decisions; returns the last observation and the plan's capacity.
-fn measure(file: &str, label: &str) -> (Observation, Capacity) {
+/// decisions; returns the allocations `Policy::set_inputs` made in them
+/// (each right after a run, when tract must have let go of the inputs or
+/// `Arc::make_mut` copies them).
+fn measure(file: &str, label: &str) -> usize {
     let map = shipped("cumberland").unwrap();
     let capacity = Capacity::for_map(&map, AGENTS);
     let path = Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -212,6 +213,7 @@ fn measure(file: &str, label: &str) -> (Observation, Capacity) {
     }
 
     let mut decides = Vec::with_capacity(DECISIONS);
+    let mut writes = 0;
     for d in 0..DECISIONS {
         world.step();
         let ((), b) = counted(|| build(&world, &mut obs));
@@ -219,6 +221,8 @@ fn measure(file: &str, label: &str) -> (Observation, Capacity) {
             b.allocs, 0,
             "{label}: Observation::build allocated at decision {d}: {b:?}"
         );
+        let ((), w) = counted(|| policy.set_inputs(&obs.view()).unwrap());
+        writes += w.allocs;
         let (action, t) = counted(|| policy.decide(&obs).unwrap());
         assert!(obs.action_mask[action]);
         decides.push(t);
@@ -233,7 +237,7 @@ fn measure(file: &str, label: &str) -> (Observation, Capacity) {
         counts.iter().sum::<usize>() as f64 / DECISIONS as f64,
         bytes.iter().sum::<usize>() as f64 / DECISIONS as f64,
     );
-    // `Policy::fill` writes node_features first: had tract kept the inputs,
+    // `Policy::set_inputs` writes node_features first: had tract kept the inputs,
     // `Arc::make_mut` would clone it, a block of exactly this size.
     let nf_bytes = capacity.nodes * NODE_FEATURES * 4;
     let first = &decides[0];
@@ -245,100 +249,16 @@ fn measure(file: &str, label: &str) -> (Observation, Capacity) {
         kept.len(),
         kept.iter().filter(|&&s| s == nf_bytes).count(),
     );
-    (obs, capacity)
-}
-
-/// What `Policy::fill` relies on, checked on tract directly with the same
-/// plan and the same run sequence as `Policy::run` (its internals are
-/// private): after `reset_turn` tract holds no reference to the inputs, so
-/// `Arc::make_mut` writes them in place. Returns the allocations of one
-/// such write of all six inputs (expected 0).
-fn tract_lets_go_of_the_inputs(file: &str, obs: &Observation, capacity: Capacity) -> usize {
-    use tract_onnx::prelude::*;
-    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../models")
-        .join(file);
-    let (n, e) = (capacity.nodes, capacity.edges);
-    let d = firmware_agent::map::MAX_DEGREE;
-    let mut model = tract_onnx::onnx().model_for_path(path).unwrap();
-    let facts = [
-        f32::fact([n, NODE_FEATURES]),
-        f32::fact([e, EDGE_FEATURES]),
-        i64::fact([e]),
-        i64::fact([e]),
-        i64::fact([1, d]),
-        bool::fact([1, d]),
-    ];
-    for (k, fact) in facts.into_iter().enumerate() {
-        model = model.with_input_fact(k, fact.into()).unwrap();
-    }
-    let plan = model.into_optimized().unwrap().into_runnable().unwrap();
-    let mut state = TypedSimpleState::new(&plan).unwrap();
-    let zeros = |dt: DatumType, shape: &[usize]| Arc::new(Tensor::zero_dt(dt, shape).unwrap());
-    let mut inputs = [
-        zeros(DatumType::F32, &[n, NODE_FEATURES]),
-        zeros(DatumType::F32, &[e, EDGE_FEATURES]),
-        zeros(DatumType::I64, &[e]),
-        zeros(DatumType::I64, &[e]),
-        zeros(DatumType::I64, &[1, d]),
-        zeros(DatumType::Bool, &[1, d]),
-    ];
-    let write = |inputs: &mut [Arc<Tensor>; 6]| {
-        let v = obs.view();
-        let spare = (n - 1) as i64;
-        let [nf, ef, src, tgt, rows, mask] = inputs;
-        let mut t = Arc::make_mut(nf).try_as_plain_ram_mut().unwrap();
-        let t = t.as_slice_mut::<f32>().unwrap();
-        t[..v.node_features.len()].copy_from_slice(v.node_features);
-        t[v.node_features.len()..].fill(0.0);
-        let mut t = Arc::make_mut(ef).try_as_plain_ram_mut().unwrap();
-        let t = t.as_slice_mut::<f32>().unwrap();
-        t[..v.edge_features.len()].copy_from_slice(v.edge_features);
-        t[v.edge_features.len()..].fill(0.0);
-        for (t, real) in [(src, v.edge_source), (tgt, v.edge_target)] {
-            let mut t = Arc::make_mut(t).try_as_plain_ram_mut().unwrap();
-            let t = t.as_slice_mut::<i64>().unwrap();
-            t[..real.len()].copy_from_slice(real);
-            t[real.len()..].fill(spare);
-        }
-        let mut t = Arc::make_mut(rows).try_as_plain_ram_mut().unwrap();
-        t.as_slice_mut::<i64>()
-            .unwrap()
-            .copy_from_slice(v.action_rows);
-        let mut t = Arc::make_mut(mask).try_as_plain_ram_mut().unwrap();
-        t.as_slice_mut::<bool>()
-            .unwrap()
-            .copy_from_slice(v.action_mask);
-    };
-    let mut writes = 0;
-    for _ in 0..3 {
-        let ((), tally) = counted(|| write(&mut inputs));
-        writes = tally.allocs;
-        for (k, t) in inputs.iter().enumerate() {
-            state.set_input(k, TValue::from_const(t.clone())).unwrap();
-        }
-        state.exec().unwrap();
-        assert_eq!(state.output(0).unwrap().len(), d);
-        state.reset_turn().unwrap();
-        for (k, t) in inputs.iter().enumerate() {
-            assert_eq!(
-                Arc::strong_count(t),
-                1,
-                "tract still holds input {k} after reset_turn"
-            );
-        }
-    }
     writes
 }
 
 #[test]
 fn a_decision_allocates_only_inside_tract() {
     for (file, label) in [("magec-lean.onnx", "f32"), ("magec-lean-int8.onnx", "int8")] {
-        let (obs, capacity) = measure(file, label);
-        let writes = tract_lets_go_of_the_inputs(file, &obs, capacity);
+        let writes = measure(file, label);
         println!(
-            "{label}: tract holds no input after reset_turn; writing all six inputs in place \
-             (as Policy::fill) made {writes} allocations"
+            "{label}: Policy::set_inputs after a run made {writes} allocations in {DECISIONS} decisions \
+             (tract let go of the inputs: no copy)"
         );
         assert_eq!(writes, 0, "{label}: writing the inputs allocated");
     }

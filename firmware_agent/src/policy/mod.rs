@@ -246,13 +246,15 @@ impl Policy {
         &mut self,
         obs: &ObservationView,
     ) -> Result<&[f32; MAX_DEGREE], PolicyError> {
-        self.fill(obs)?;
+        self.set_inputs(obs)?;
         self.run()?;
         Ok(&self.probabilities)
     }
 
-    /// Writes `obs` into the padded input tensors.
-    fn fill(&mut self, obs: &ObservationView) -> Result<(), PolicyError> {
+    /// Writes `obs` into the padded input tensors (the first half of
+    /// [`probabilities`](Policy::probabilities); public so that its cost and
+    /// allocations can be measured apart from tract's run).
+    pub fn set_inputs(&mut self, obs: &ObservationView) -> Result<(), PolicyError> {
         let Capacity {
             nodes: cap_n,
             edges: cap_e,
