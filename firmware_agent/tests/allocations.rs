@@ -22,15 +22,13 @@ use std::cell::Cell;
 use std::path::Path;
 use std::sync::Arc;
 
-use firmware_agent::NodeId;
 use firmware_agent::belief::Belief;
-use firmware_agent::map::{Map, shipped};
-use firmware_agent::observation::{
-    KnownAgent, Location, NODE_FEATURES, Observation, ObservationLimits,
-};
+use firmware_agent::map::shipped;
+use firmware_agent::observation::{NODE_FEATURES, Observation, ObservationLimits};
 use firmware_agent::policy::{Capacity, Model, Policy, Selection};
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
+
+mod common;
+use common::{AGENTS, World};
 
 /// Sizes of the first allocations kept per measurement.
 const KEPT: usize = 256;
@@ -108,75 +106,7 @@ fn counted<R>(f: impl FnOnce() -> R) -> (R, Tally) {
     (r, tally)
 }
 
-const AGENTS: usize = 6;
 const DECISIONS: usize = 100;
-
-/// A seeded random walk of the fleet (see `tests/policy.rs`), with every
-/// buffer the observation reads allocated up front.
-struct World {
-    map: Map,
-    belief: Belief,
-    at: [NodeId; AGENTS],
-    heading: [NodeId; AGENTS],
-    now: f64,
-    rng: ChaCha8Rng,
-    observable: Vec<bool>,
-    peers: Vec<KnownAgent>,
-}
-
-impl World {
-    fn new(map: Map, seed: u64) -> World {
-        let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let n = map.node_count();
-        let at: [NodeId; AGENTS] = std::array::from_fn(|_| rng.random_range(0..n) as NodeId);
-        World {
-            heading: at,
-            belief: Belief::new(n),
-            observable: vec![false; n],
-            peers: Vec::with_capacity(AGENTS),
-            map,
-            at,
-            now: 0.0,
-            rng,
-        }
-    }
-
-    /// Every agent reaches its next node; the ego and the even peers' visits
-    /// are recorded; odd peers are shown halfway along their next edge.
-    fn step(&mut self) {
-        self.now += self.rng.random_range(1.0..20.0);
-        for k in 0..AGENTS {
-            self.at[k] = self.heading[k];
-            let ns = self.map.neighbours(self.at[k]);
-            self.heading[k] = ns[self.rng.random_range(0..ns.len())];
-            if k % 2 == 0 {
-                self.belief.record_visit(self.at[k], self.now);
-            }
-        }
-        self.observable.fill(false);
-        for &u in &self.at {
-            self.observable[u as usize] = true;
-        }
-        self.peers.clear();
-        for k in 1..AGENTS {
-            let (from, to) = (self.at[k], self.heading[k]);
-            let location = if k % 2 == 0 {
-                Location::AtNode(from)
-            } else {
-                let mid = (self.map.position(from).coords + self.map.position(to).coords) / 2.0;
-                Location::OnEdge {
-                    from,
-                    to,
-                    position: mid.into(),
-                }
-            };
-            self.peers.push(KnownAgent {
-                id: k as u16,
-                location,
-            });
-        }
-    }
-}
 
 /// Start-up (allocating freely), warm-up, then `DECISIONS` measured
 /// decisions; returns the allocations `Policy::set_inputs` made in them
@@ -195,20 +125,9 @@ fn measure(file: &str, label: &str) -> usize {
         max_agents: AGENTS,
     });
     let mut world = World::new(map, 21);
-    let build = |world: &World, obs: &mut Observation| {
-        obs.build(
-            &world.map,
-            &world.belief,
-            world.now,
-            world.at[0],
-            &world.observable,
-            &world.peers,
-        )
-        .unwrap()
-    };
     for _ in 0..3 {
         world.step();
-        build(&world, &mut obs);
+        world.build(&mut obs);
         policy.decide(&obs).unwrap();
     }
 
@@ -216,7 +135,7 @@ fn measure(file: &str, label: &str) -> usize {
     let mut writes = 0;
     for d in 0..DECISIONS {
         world.step();
-        let ((), b) = counted(|| build(&world, &mut obs));
+        let ((), b) = counted(|| world.build(&mut obs));
         assert_eq!(
             b.allocs, 0,
             "{label}: Observation::build allocated at decision {d}: {b:?}"

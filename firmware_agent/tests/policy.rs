@@ -8,26 +8,24 @@
 use std::path::Path;
 use std::sync::{Arc, OnceLock};
 
-use firmware_agent::NodeId;
-use firmware_agent::belief::Belief;
 use firmware_agent::map::{MAX_DEGREE, Map, shipped};
-use firmware_agent::observation::{KnownAgent, Location, Observation, ObservationLimits};
+use firmware_agent::observation::{Observation, ObservationLimits};
 use firmware_agent::policy::{
     Capacity, Model, Policy, PolicyError, Precision, Selection, contract,
 };
 use prost::Message;
-use rand::{Rng, RngCore, SeedableRng};
+use rand::{RngCore, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use tract_onnx::pb;
+
+mod common;
+use common::{AGENTS, World};
 
 const F32_MODEL: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../models/magec-lean.onnx");
 const INT8_MODEL: &str = concat!(
     env!("CARGO_MANIFEST_DIR"),
     "/../models/magec-lean-int8.onnx"
 );
-
-/// The ego and five peers, as in the reference's Cumberland runs.
-const AGENTS: usize = 6;
 
 fn cumberland() -> Map {
     shipped("cumberland").expect("cumberland is shipped")
@@ -51,106 +49,6 @@ fn model(precision: Precision) -> Arc<Model> {
     .clone()
 }
 
-/// A seeded random walk of the fleet on Cumberland: every step each agent
-/// reaches the node it was heading for and picks a random neighbour next.
-/// The ego (agent 0) records its own visits; the even peers' visits reach it
-/// too (as radio reports), the odd ones' do not, so idleness varies.
-struct World {
-    map: Map,
-    belief: Belief,
-    at: [NodeId; AGENTS],
-    heading: [NodeId; AGENTS],
-    now: f64,
-    steps: usize,
-    rng: ChaCha8Rng,
-    observable: Vec<bool>,
-    peers: Vec<KnownAgent>,
-}
-
-impl World {
-    fn new(seed: u64) -> World {
-        let map = cumberland();
-        let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let n = map.node_count();
-        let at: [NodeId; AGENTS] = std::array::from_fn(|_| rng.random_range(0..n) as NodeId);
-        let heading = at.map(|u| random_neighbour(&map, u, &mut rng));
-        let mut world = World {
-            belief: Belief::new(n),
-            observable: vec![false; n],
-            peers: Vec::with_capacity(AGENTS),
-            map,
-            at,
-            heading,
-            now: 0.0,
-            steps: 0,
-            rng,
-        };
-        world.refresh();
-        world
-    }
-
-    fn step(&mut self) {
-        self.now += self.rng.random_range(1.0..20.0);
-        self.steps += 1;
-        for k in 0..AGENTS {
-            self.at[k] = self.heading[k];
-            self.heading[k] = random_neighbour(&self.map, self.at[k], &mut self.rng);
-            if k % 2 == 0 {
-                self.belief.record_visit(self.at[k], self.now);
-            }
-        }
-        self.refresh();
-    }
-
-    /// What the ego sees: nodes at or next to any agent; peers alternate
-    /// between standing at a node and being halfway along an edge.
-    fn refresh(&mut self) {
-        self.observable.fill(false);
-        for &u in &self.at {
-            self.observable[u as usize] = true;
-            for &v in self.map.neighbours(u) {
-                self.observable[v as usize] = true;
-            }
-        }
-        self.peers.clear();
-        for k in 1..AGENTS {
-            let (from, to) = (self.at[k], self.heading[k]);
-            let location = if (k + self.steps).is_multiple_of(2) {
-                Location::AtNode(from)
-            } else {
-                let position =
-                    (self.map.position(from).coords + self.map.position(to).coords) / 2.0;
-                Location::OnEdge {
-                    from,
-                    to,
-                    position: position.into(),
-                }
-            };
-            self.peers.push(KnownAgent {
-                id: k as u16,
-                location,
-            });
-        }
-    }
-
-    fn build(&self, obs: &mut Observation) {
-        obs.build(
-            &self.map,
-            &self.belief,
-            self.now,
-            self.at[0],
-            &self.observable,
-            &self.peers,
-        )
-        .expect("observation builds");
-    }
-}
-
-fn random_neighbour(map: &Map, u: NodeId, rng: &mut ChaCha8Rng) -> NodeId {
-    let ns = map.neighbours(u);
-    ns[rng.random_range(0..ns.len())]
-}
-
 fn observation() -> Observation {
     Observation::new(ObservationLimits {
         max_map_nodes: cumberland().node_count(),
@@ -171,7 +69,7 @@ fn argmax(p: &[f32; MAX_DEGREE], mask: &[bool; MAX_DEGREE]) -> usize {
 
 #[test]
 fn shipped_models_load_and_decide_validly() {
-    let mut world = World::new(1);
+    let mut world = World::new(cumberland(), 1);
     for _ in 0..5 {
         world.step();
     }
@@ -345,7 +243,7 @@ fn an_observation_larger_than_the_plan_is_refused() {
         Arc::new(Model::from_bytes(&std::fs::read(F32_MODEL).unwrap(), "f32", small).unwrap());
     let mut policy = Policy::new(model, Selection::Greedy).unwrap();
     let mut obs = observation();
-    World::new(2).build(&mut obs);
+    World::new(cumberland(), 2).build(&mut obs);
     let err = policy.decide(&obs).unwrap_err();
     assert!(matches!(err, PolicyError::Observation(_)), "{err:?}");
     assert!(err.to_string().contains("does not fit the plan"), "{err}");
@@ -353,7 +251,7 @@ fn an_observation_larger_than_the_plan_is_refused() {
 
 /// Decisions of `policy` along 200 steps of the walk from `seed`.
 fn decisions(policy: &mut Policy, seed: u64) -> Vec<usize> {
-    let mut world = World::new(seed);
+    let mut world = World::new(cumberland(), seed);
     let mut obs = observation();
     (0..200)
         .map(|_| {
@@ -375,7 +273,7 @@ fn sampling_is_reproducible_and_greedy_is_the_argmax() {
     assert_ne!(a, c, "seeds 11 and 12 gave the same 200 decisions");
 
     let mut greedy = Policy::new(model, Selection::Greedy).unwrap();
-    let mut world = World::new(4);
+    let mut world = World::new(cumberland(), 4);
     let mut obs = observation();
     for _ in 0..200 {
         world.step();
@@ -389,7 +287,7 @@ fn sampling_is_reproducible_and_greedy_is_the_argmax() {
 fn f32_and_int8_mostly_agree() {
     let mut f32 = Policy::new(model(Precision::F32), Selection::Greedy).unwrap();
     let mut int8 = Policy::new(model(Precision::Int8), Selection::Greedy).unwrap();
-    let mut world = World::new(5);
+    let mut world = World::new(cumberland(), 5);
     let mut obs = observation();
     let total = 300;
     let agree = (0..total)
