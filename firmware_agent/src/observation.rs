@@ -373,7 +373,6 @@ impl Observer {
     }
 
     /// Builds the observation of agent `agent` standing at `node`.
-    #[allow(clippy::too_many_arguments)]
     pub fn observe(
         &mut self,
         map: &Map,
