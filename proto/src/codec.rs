@@ -23,7 +23,14 @@
 //! | `Idleness` (256 values) | 1059 |
 //! | `TaskRequest`, `Bid` | 34 |
 //! | `AttritionNotice` | 30 |
-//! | any ([`MAX_ENCODED_LEN`]) | 1059 |
+//! | `State` | 41 |
+//! | `BeliefDigest` (256 values) | 1056 |
+//! | `Pose` | 39 |
+//! | `Goal` | 38 |
+//! | `Clock` | 35 |
+//! | `Sensed` (256 nodes, 32 peers) | 2366 |
+//! | `Decision` (32 senders) | 207 |
+//! | any ([`MAX_ENCODED_LEN`]) | 2366 |
 //!
 //! An idleness vector of `n` values takes `4·n` bytes plus a length prefix.
 
@@ -37,7 +44,7 @@ use crate::message::{Envelope, Invalid, Message};
 /// The protocol version every frame starts with. Bump it whenever the layout
 /// of [`Envelope`] or [`Body`](crate::Body) changes (adding or reordering body
 /// variants included: the variant index is the tag on the wire).
-pub const PROTOCOL_VERSION: u8 = 1;
+pub const PROTOCOL_VERSION: u8 = 2;
 
 /// Bytes of the CRC32 trailer.
 pub const CRC_LEN: usize = 4;
@@ -49,7 +56,7 @@ pub const ENVELOPE_MAX_LEN: usize = Envelope::POSTCARD_MAX_SIZE;
 /// Most bytes a frame adds around its body: version, envelope and CRC (26).
 pub const FRAME_OVERHEAD: usize = 1 + ENVELOPE_MAX_LEN + CRC_LEN;
 
-/// Most bytes any encoded message takes (1059); a buffer this large always
+/// Most bytes any encoded message takes (2366); a buffer this large always
 /// suffices for [`encode`].
 pub const MAX_ENCODED_LEN: usize = 1 + Message::POSTCARD_MAX_SIZE + CRC_LEN;
 
@@ -165,10 +172,13 @@ pub fn decode(bytes: &[u8]) -> Result<Message, DecodeError> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::{AgentId, Body, IdlenessVec, MAX_IDLENESS_NODES, NodeId};
+    use crate::{
+        AgentId, Body, IdlenessVec, MAX_FLEET, MAX_IDLENESS_NODES, MAX_SEEN_NODES, NodeId,
+        SeenNode, SeenPeer,
+    };
 
     /// The largest message of each body type, with its documented frame size.
-    fn largest() -> [(Message, usize); 6] {
+    fn largest() -> [(Message, usize); 13] {
         let envelope = Envelope {
             fleet: u32::MAX,
             sender: AgentId::MAX,
@@ -216,6 +226,70 @@ mod tests {
                 34,
             ),
             (m(Body::AttritionNotice { lost: AgentId::MAX }), 30),
+            (
+                m(Body::State {
+                    x_m: 1.0,
+                    y_m: 2.0,
+                    from: NodeId::MAX,
+                    next: NodeId::MAX,
+                }),
+                41,
+            ),
+            (
+                m(Body::BeliefDigest {
+                    first: NodeId::MAX - (MAX_IDLENESS_NODES as NodeId - 1),
+                    last_visit_s: (0..MAX_IDLENESS_NODES).map(|i| i as f32).collect(),
+                }),
+                1056,
+            ),
+            (
+                m(Body::Pose {
+                    x_m: 1.0,
+                    y_m: -2.0,
+                    heading_rad: 3.0,
+                }),
+                39,
+            ),
+            (
+                m(Body::Goal {
+                    node: NodeId::MAX,
+                    x_m: 1.0,
+                    y_m: 2.0,
+                }),
+                38,
+            ),
+            (m(Body::Clock { time_s: 1.0e9 }), 35),
+            (
+                m(Body::Sensed {
+                    nodes: (0..MAX_SEEN_NODES)
+                        .map(|i| SeenNode {
+                            node: NodeId::MAX - i as NodeId,
+                            last_visit_s: 1.0,
+                        })
+                        .collect(),
+                    peers: (0..MAX_FLEET)
+                        .map(|_| SeenPeer {
+                            agent: AgentId::MAX,
+                            from: NodeId::MAX,
+                            to: NodeId::MAX,
+                            x_m: 1.0,
+                            y_m: 2.0,
+                        })
+                        .collect(),
+                }),
+                2366,
+            ),
+            (
+                m(Body::Decision {
+                    node: NodeId::MAX,
+                    previous: NodeId::MAX,
+                    goal: NodeId::MAX,
+                    sensed_seq: u32::MAX,
+                    heard: (0..MAX_FLEET).map(|_| u32::MAX).collect(),
+                    gone: u32::MAX,
+                }),
+                207,
+            ),
         ]
     }
 
@@ -245,7 +319,7 @@ mod tests {
     fn constants_match_the_documentation() {
         assert_eq!(ENVELOPE_MAX_LEN, 21);
         assert_eq!(FRAME_OVERHEAD, 26);
-        assert_eq!(MAX_ENCODED_LEN, 1059);
+        assert_eq!(MAX_ENCODED_LEN, 2366);
     }
 
     #[test]
@@ -293,7 +367,7 @@ mod tests {
     #[test]
     fn wrong_version_is_rejected() {
         let mut buf = [0u8; MAX_ENCODED_LEN];
-        for version in [0, 2, 255] {
+        for version in [0, 1, 3, 255] {
             let frame = raw_frame(version, &small(), &mut buf);
             assert_eq!(
                 decode(frame),
@@ -363,9 +437,9 @@ mod tests {
         let frame = with_crc(&mut payload, n + 1);
         assert_eq!(decode(frame), Err(DecodeError::TrailingBytes));
 
-        // Body tag 6 does not exist: version, envelope (three zero varints and
+        // Body tag 13 does not exist: version, envelope (three zero varints and
         // a zero f64), tag.
-        let mut payload = [1, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 6, 0, 0, 0, 0];
+        let mut payload = [PROTOCOL_VERSION, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 13, 0, 0, 0, 0];
         assert_eq!(
             decode(with_crc(&mut payload, 13)),
             Err(DecodeError::Malformed)
@@ -377,7 +451,7 @@ mod tests {
         // Version, zero envelope, Idleness tag 2, first 0, then a length of 257
         // (varint 0x81 0x02).
         let mut payload = [0u8; 1200];
-        let head = [1, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 2, 0, 0x81, 0x02];
+        let head = [PROTOCOL_VERSION, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 2, 0, 0x81, 0x02];
         payload[..head.len()].copy_from_slice(&head);
         let n = head.len() + 257 * 4 + 1;
         assert_eq!(
@@ -391,7 +465,7 @@ mod tests {
         use core::fmt::Write;
         let mut s = heapless::String::<128>::new();
         write!(s, "{}", DecodeError::UnsupportedVersion { found: 9 }).unwrap();
-        assert_eq!(s, "protocol version 9, expected 1");
+        assert_eq!(s, "protocol version 9, expected 2");
     }
 
     /// Appends the CRC of `buf[..n]` and returns the frame.

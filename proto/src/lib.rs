@@ -10,13 +10,17 @@
 #![no_std]
 
 mod codec;
+pub mod keys;
 mod message;
 
 pub use codec::{
     CRC_LEN, DecodeError, ENVELOPE_MAX_LEN, EncodeError, FRAME_OVERHEAD, MAX_ENCODED_LEN,
     PROTOCOL_VERSION, decode, encode,
 };
-pub use message::{Body, Envelope, IdlenessVec, Invalid, MAX_IDLENESS_NODES, Message};
+pub use message::{
+    Body, Envelope, IdlenessVec, Invalid, LastVisitVec, MAX_FLEET, MAX_IDLENESS_NODES,
+    MAX_SEEN_NODES, Message, SeenNode, SeenPeer,
+};
 
 /// The `heapless` the message types are built on, so callers name the same
 /// version (0.9) as [`IdlenessVec`].

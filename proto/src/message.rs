@@ -21,6 +21,38 @@ pub const MAX_IDLENESS_NODES: usize = 256;
 /// Idleness estimates in seconds, one per node from some first node on.
 pub type IdlenessVec = heapless::Vec<f32, MAX_IDLENESS_NODES>;
 
+/// Last-visit times in seconds of fleet time, one per node from some first
+/// node on ([`Body::BeliefDigest`]). `f32` keeps a whole map in one frame;
+/// at an hour of fleet time it still resolves a quarter of a millisecond.
+pub type LastVisitVec = heapless::Vec<f32, MAX_IDLENESS_NODES>;
+
+/// Most robots one fleet has: the size of [`Body::Decision`]'s per-sender
+/// table and of [`Body::Sensed`]'s peer list.
+pub const MAX_FLEET: usize = 32;
+
+/// Most nodes one [`Body::Sensed`] reports (a whole 256-node map, for an
+/// unlimited observation radius).
+pub const MAX_SEEN_NODES: usize = MAX_IDLENESS_NODES;
+
+/// A node within the robot's observation radius and when it was last visited
+/// (seconds of fleet time).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, MaxSize)]
+pub struct SeenNode {
+    pub node: NodeId,
+    pub last_visit_s: f32,
+}
+
+/// Another robot within the observation radius: on the edge `from → to` at
+/// `(x_m, y_m)`, or standing at node `from` when `from == to`.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, MaxSize)]
+pub struct SeenPeer {
+    pub agent: AgentId,
+    pub from: NodeId,
+    pub to: NodeId,
+    pub x_m: f32,
+    pub y_m: f32,
+}
+
 /// Who sent a message, when, and in which fleet. On the wire it is preceded by
 /// [`PROTOCOL_VERSION`](crate::PROTOCOL_VERSION); the version is not a field
 /// because [`encode`](crate::encode) always writes the current one and
@@ -70,6 +102,51 @@ pub enum Body {
     Bid { node: NodeId, bid: f32 },
     /// Agent `lost` has left the fleet (attrition).
     AttritionNotice { lost: AgentId },
+    /// Where the sender is: on the edge `from → next` at `(x_m, y_m)`
+    /// (metres, map frame). About once a second, best effort.
+    State {
+        x_m: f32,
+        y_m: f32,
+        from: NodeId,
+        next: NodeId,
+    },
+    /// The sender's believed last-visit times of nodes `first`, `first + 1`,
+    /// ...: a peer that missed its visits catches up (merge = max).
+    BeliefDigest {
+        first: NodeId,
+        last_visit_s: LastVisitVec,
+    },
+    /// Robot base → agent: where the robot is (metres, map frame; heading in
+    /// radians from the x axis). The envelope's time is when it was measured.
+    Pose {
+        x_m: f32,
+        y_m: f32,
+        heading_rad: f32,
+    },
+    /// Agent → robot base: drive to `node`, at `(x_m, y_m)`.
+    Goal { node: NodeId, x_m: f32, y_m: f32 },
+    /// The fleet clock (a simulator's): it is now `time_s` seconds.
+    Clock { time_s: f64 },
+    /// Robot sensors → agent: what is within the observation radius now.
+    Sensed {
+        nodes: heapless::Vec<SeenNode, MAX_SEEN_NODES>,
+        peers: heapless::Vec<SeenPeer, MAX_FLEET>,
+    },
+    /// Agent → recorder: one decision and what it was made from, so a
+    /// recorded run can be replayed ([`Body::Decision`] is an audit record;
+    /// no agent acts on it). At `node` (reached from `previous`, equal to
+    /// `node` before the first move) the agent chose `goal`, with the
+    /// robot's sensing of sequence number `sensed_seq` (0: none yet), having
+    /// heard every peer message up to sequence number `heard[s]` from each
+    /// sender `s`, and believing the peers of bit mask `gone` lost.
+    Decision {
+        node: NodeId,
+        previous: NodeId,
+        goal: NodeId,
+        sensed_seq: u32,
+        heard: heapless::Vec<u32, MAX_FLEET>,
+        gone: u32,
+    },
 }
 
 /// One message: envelope and body.
@@ -84,20 +161,20 @@ pub struct Message {
 /// out; a negative idleness or bid wins every comparison).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Invalid {
-    /// A time, idleness or bid is NaN or infinite.
+    /// A time, position, idleness or bid is NaN or infinite.
     NonFinite,
     /// An idleness or bid is negative.
     Negative,
-    /// An idleness vector runs past the largest [`NodeId`].
+    /// An idleness or last-visit vector runs past the largest [`NodeId`].
     NodeOutOfRange,
 }
 
 impl fmt::Display for Invalid {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.write_str(match self {
-            Invalid::NonFinite => "a time, idleness or bid is NaN or infinite",
+            Invalid::NonFinite => "a time, position, idleness or bid is NaN or infinite",
             Invalid::Negative => "an idleness or bid is negative",
-            Invalid::NodeOutOfRange => "an idleness vector runs past the largest node id",
+            Invalid::NodeOutOfRange => "an idleness or last-visit vector runs past the largest node id",
         })
     }
 }
@@ -119,13 +196,47 @@ impl Message {
                 idleness_s.iter().try_for_each(|&v| non_negative(v))
             }
             Body::TaskRequest { bid, .. } | Body::Bid { bid, .. } => non_negative(*bid),
-            Body::AttritionNotice { .. } => Ok(()),
+            Body::AttritionNotice { .. } | Body::Decision { .. } => Ok(()),
+            Body::State { x_m, y_m, .. } | Body::Goal { x_m, y_m, .. } => {
+                finite(*x_m)?;
+                finite(*y_m)
+            }
+            Body::Pose {
+                x_m,
+                y_m,
+                heading_rad,
+            } => [*x_m, *y_m, *heading_rad].into_iter().try_for_each(finite),
+            Body::Clock { time_s } => time(*time_s),
+            Body::BeliefDigest {
+                first,
+                last_visit_s,
+            } => {
+                if usize::from(*first) + last_visit_s.len() > usize::from(NodeId::MAX) + 1 {
+                    return Err(Invalid::NodeOutOfRange);
+                }
+                last_visit_s.iter().try_for_each(|&v| finite(v))
+            }
+            Body::Sensed { nodes, peers } => {
+                nodes.iter().try_for_each(|n| finite(n.last_visit_s))?;
+                peers.iter().try_for_each(|p| {
+                    finite(p.x_m)?;
+                    finite(p.y_m)
+                })
+            }
         }
     }
 }
 
 fn time(t: f64) -> Result<(), Invalid> {
     if t.is_finite() {
+        Ok(())
+    } else {
+        Err(Invalid::NonFinite)
+    }
+}
+
+fn finite(v: f32) -> Result<(), Invalid> {
+    if v.is_finite() {
         Ok(())
     } else {
         Err(Invalid::NonFinite)

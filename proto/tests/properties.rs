@@ -4,8 +4,9 @@
 use crc::{CRC_32_ISCSI, Crc};
 use proptest::prelude::*;
 use proto::{
-    Body, CRC_LEN, DecodeError, Envelope, IdlenessVec, MAX_ENCODED_LEN, MAX_IDLENESS_NODES,
-    Message, NodeId, PROTOCOL_VERSION, decode, encode,
+    Body, CRC_LEN, DecodeError, Envelope, IdlenessVec, LastVisitVec, MAX_ENCODED_LEN, MAX_FLEET,
+    MAX_IDLENESS_NODES, MAX_SEEN_NODES, Message, NodeId, PROTOCOL_VERSION, SeenNode, SeenPeer,
+    decode, encode,
 };
 
 const CRC: Crc<u32> = Crc::<u32>::new(&CRC_32_ISCSI);
@@ -57,7 +58,71 @@ fn body() -> impl Strategy<Value = Body> {
         (any::<u16>(), cost()).prop_map(|(node, bid)| Body::TaskRequest { node, bid }),
         (any::<u16>(), cost()).prop_map(|(node, bid)| Body::Bid { node, bid }),
         any::<u16>().prop_map(|lost| Body::AttritionNotice { lost }),
+        (coord(), coord(), any::<u16>(), any::<u16>()).prop_map(|(x_m, y_m, from, next)| {
+            Body::State {
+                x_m,
+                y_m,
+                from,
+                next,
+            }
+        }),
+        (
+            prop::collection::vec(cost(), 0..=MAX_IDLENESS_NODES),
+            0..=NodeId::MAX - MAX_IDLENESS_NODES as NodeId
+        )
+            .prop_map(|(values, first)| Body::BeliefDigest {
+                first,
+                last_visit_s: LastVisitVec::from_slice(&values).unwrap(),
+            }),
+        (coord(), coord(), coord()).prop_map(|(x_m, y_m, heading_rad)| Body::Pose {
+            x_m,
+            y_m,
+            heading_rad
+        }),
+        (any::<u16>(), coord(), coord()).prop_map(|(node, x_m, y_m)| Body::Goal { node, x_m, y_m }),
+        time().prop_map(|time_s| Body::Clock { time_s }),
+        (
+            prop::collection::vec((any::<u16>(), cost()), 0..=MAX_SEEN_NODES),
+            prop::collection::vec(
+                (any::<u16>(), any::<u16>(), any::<u16>(), coord(), coord()),
+                0..=MAX_FLEET
+            ),
+        )
+            .prop_map(|(nodes, peers)| Body::Sensed {
+                nodes: nodes
+                    .into_iter()
+                    .map(|(node, last_visit_s)| SeenNode { node, last_visit_s })
+                    .collect(),
+                peers: peers
+                    .into_iter()
+                    .map(|(agent, from, to, x_m, y_m)| SeenPeer {
+                        agent,
+                        from,
+                        to,
+                        x_m,
+                        y_m,
+                    })
+                    .collect(),
+            }),
+        (
+            any::<(u16, u16, u16, u32, u32)>(),
+            prop::collection::vec(any::<u32>(), 0..=MAX_FLEET)
+        )
+            .prop_map(|((node, previous, goal, sensed_seq, gone), heard)| {
+                Body::Decision {
+                    node,
+                    previous,
+                    goal,
+                    sensed_seq,
+                    heard: heard.into_iter().collect(),
+                    gone,
+                }
+            }),
     ]
+}
+
+fn coord() -> impl Strategy<Value = f32> {
+    prop_oneof![Just(0.0f32), -1.0e6..1.0e6f32]
 }
 
 fn message() -> impl Strategy<Value = Message> {

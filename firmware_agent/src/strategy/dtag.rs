@@ -286,6 +286,9 @@ impl Strategy for DtaGreedy {
                 known(*node)
             }
             Body::Intent { node, next, .. } => known(*node) && known(*next),
+            // Positions, digests and the robot interface are the agent's
+            // business, not this rule's.
+            _ => true,
         }
     }
 
