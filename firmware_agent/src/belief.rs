@@ -14,6 +14,14 @@ use proto::{AgentId, Body, NodeId};
 /// return to where it started.
 pub const START_MARK_S: f64 = 0.1;
 
+/// How far in the future a peer's report may be dated and still be taken at
+/// its word: agents read a shared clock through their own delays (a
+/// simulator's clock ticks reach processes at slightly different moments).
+/// Anything later (a wrong clock, or a forgery) counts as this far ahead of
+/// `now`, so it cannot blind the agent to a node for long. The simulated world
+/// never dates a report after `now`.
+pub const CLOCK_SKEW_S: f64 = 1.0;
+
 /// The latest word of a peer: it left `node` for `next` at `time_s`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PeerReport {
@@ -77,7 +85,7 @@ impl Belief {
         };
         match report {
             Some((node, next, time_s)) => {
-                let time_s = time_s.min(now);
+                let time_s = time_s.min(now + CLOCK_SKEW_S);
                 if p.report.is_none_or(|r| r.time_s <= time_s) {
                     p.report = Some(PeerReport { node, next, time_s });
                 }
@@ -85,6 +93,18 @@ impl Belief {
             None => p.gone = true,
         }
         true
+    }
+
+    /// A peer believed gone is back (its liveliness token reappeared after a
+    /// freeze). Returns whether it was believed gone.
+    pub fn revive(&mut self, agent: AgentId) -> bool {
+        match self.peers.get_mut(agent as usize) {
+            Some(p) if p.gone => {
+                p.gone = false;
+                true
+            }
+            _ => false,
+        }
     }
 
     /// Number of nodes covered.
@@ -123,13 +143,13 @@ impl Belief {
 
     /// Folds what a peer's message says about visits into the belief: a
     /// visit or an intent reports that its sender reached a node. A report
-    /// dated in the future (clock skew, or a forgery) counts as happening
-    /// `now`. Returns `false` for a report about a node this map lacks
+    /// dated more than [`CLOCK_SKEW_S`] in the future (a wrong clock, or a
+    /// forgery) counts as that far ahead of `now`. Returns `false` for a report about a node this map lacks
     /// (ignored); bodies that say nothing about visits return `true`.
     pub fn apply(&mut self, body: &Body, now: f64) -> bool {
         match body {
             Body::Visit { node, time_s } | Body::Intent { node, time_s, .. } => {
-                self.record_visit(*node, time_s.min(now))
+                self.record_visit(*node, time_s.min(now + CLOCK_SKEW_S))
             }
             _ => true,
         }
@@ -230,10 +250,17 @@ mod tests {
             },
             5.0
         ));
+        assert!(b.apply(
+            &Body::Visit {
+                node: 0,
+                time_s: 5.5
+            },
+            5.0
+        ));
         assert_eq!(
-            (b.last_visit(1), b.last_visit(2)),
-            (4.0, 5.0),
-            "future reports clamp to now"
+            (b.last_visit(0), b.last_visit(1), b.last_visit(2)),
+            (5.5, 4.0, 5.0 + CLOCK_SKEW_S),
+            "reports within the clock skew are kept, later ones clamp to now + skew"
         );
         assert!(!b.apply(
             &Body::Visit {

@@ -7,7 +7,11 @@
 //! - [`strategy`]: the decision rules, one trait for all;
 //! - [`policy`]: the learned actor (ONNX) run by tract.
 
+pub mod agent;
 pub mod belief;
+pub mod config;
+pub mod link;
+pub mod loss;
 pub mod map;
 pub mod observation;
 pub mod policy;

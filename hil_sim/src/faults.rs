@@ -4,67 +4,14 @@
 //! Loss is drawn independently per sender–receiver pair, as in the MAGEC
 //! reference's `bernoulli` model; the burst model keeps a good/bad state per
 //! ordered pair, so one robot's radio shadow does not silence the others.
+//! The models themselves live with the agent ([`firmware_agent::loss`]),
+//! whose receive-side fault injection draws them per sequence number for
+//! the software-in-the-loop harness.
 
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
-/// How messages between two robots get lost.
-#[derive(Clone, Debug, PartialEq)]
-pub enum LossModel {
-    /// Each message arrives with probability `delivery`, independently.
-    Bernoulli { delivery: f64 },
-    /// Two-state Markov chain per link, stepped once per message: in the good
-    /// state messages arrive with `delivery_good`, in the bad one with
-    /// `delivery_bad`.
-    GilbertElliott {
-        p_good_to_bad: f64,
-        p_bad_to_good: f64,
-        delivery_good: f64,
-        delivery_bad: f64,
-    },
-}
-
-impl LossModel {
-    /// A burst model with long-run delivery fraction `delivery` whose loss
-    /// bursts last `mean_burst` messages on average (good state always
-    /// delivers, bad state never). A burst shorter than the fraction allows
-    /// (`(1 − delivery)/delivery` messages) is lengthened to that minimum.
-    pub fn bursty(delivery: f64, mean_burst: f64) -> LossModel {
-        let delivery = delivery.clamp(0.0, 1.0);
-        if delivery <= 0.0 || delivery >= 1.0 {
-            return LossModel::Bernoulli { delivery };
-        }
-        let burst = mean_burst.max((1.0 - delivery) / delivery).max(1.0);
-        let p_bad_to_good = 1.0 / burst;
-        LossModel::GilbertElliott {
-            p_good_to_bad: p_bad_to_good * (1.0 - delivery) / delivery,
-            p_bad_to_good,
-            delivery_good: 1.0,
-            delivery_bad: 0.0,
-        }
-    }
-
-    /// Long-run fraction of messages delivered.
-    pub fn mean_delivery(&self) -> f64 {
-        match *self {
-            LossModel::Bernoulli { delivery } => delivery,
-            LossModel::GilbertElliott {
-                p_good_to_bad,
-                p_bad_to_good,
-                delivery_good,
-                delivery_bad,
-            } => {
-                let total = p_good_to_bad + p_bad_to_good;
-                let good = if total > 0.0 {
-                    p_bad_to_good / total
-                } else {
-                    1.0
-                };
-                good * delivery_good + (1.0 - good) * delivery_bad
-            }
-        }
-    }
-}
+pub use firmware_agent::loss::LossModel;
 
 /// The radio links between every ordered pair of `n` robots.
 #[derive(Clone, Debug)]

@@ -4,10 +4,17 @@
 //! - [`faults`]: message loss and attrition models;
 //! - [`metrics`]: idleness metrics (both flavours) and time series;
 //! - [`scenario`]: a run's parameters, robot placement, and running it;
+//! - [`kinematics`]: the unicycle robot model of the SIL harness;
+//! - [`sil`]: the software-in-the-loop harness (agent processes over Zenoh),
+//!   its run log and replay;
+//! - [`procstat`]: CPU and memory of the agent processes;
 //! - [`cli`]: the scenario flags and run reports both command lines share.
 
 pub mod cli;
 pub mod faults;
+pub mod kinematics;
 pub mod metrics;
+pub mod procstat;
 pub mod scenario;
+pub mod sil;
 pub mod world;

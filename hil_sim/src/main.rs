@@ -6,8 +6,14 @@ use clap::{Parser, Subcommand};
 use firmware_agent::map::{SHIPPED_MAPS, shipped};
 use firmware_agent::strategy::StrategyKind;
 use firmware_agent::tour::{DEFAULT_RESTARTS, FLEET_TOUR_SEED, Tour};
-use hil_sim::cli::{ReportArgs, ScenarioArgs, parse_strategy, report};
+use std::path::PathBuf;
+
+use hil_sim::cli::{
+    ReportArgs, ScenarioArgs, parse_strategy, print_summary, report, summary_json, write_outputs,
+};
 use hil_sim::scenario::Scenario;
+use hil_sim::sil::record::read_log;
+use hil_sim::sil::{self, Freeze, SilConfig, SilOutput};
 
 #[derive(Parser)]
 #[command(
@@ -24,6 +30,10 @@ struct Cli {
 enum Command {
     /// Run one scenario in the exact event-driven world.
     Run(RunArgs),
+    /// Run one scenario software-in-the-loop: one firmware-agent process per robot, over Zenoh on loopback.
+    Sil(SilArgs),
+    /// Replay a recorded SIL run through one agent's decision logic and check it decides the same.
+    Replay(ReplayArgs),
     /// List the shipped maps with their size and cyclic tour length.
     Maps {
         /// Print JSON instead of a table.
@@ -46,6 +56,55 @@ struct RunArgs {
     report: ReportArgs,
 }
 
+#[derive(clap::Args)]
+struct SilArgs {
+    #[command(flatten)]
+    run: RunArgs,
+    /// Simulated seconds per wall-clock second.
+    #[arg(long, default_value_t = 20.0)]
+    speedup: f64,
+    /// The agent binary (default: firmware-agent next to this program).
+    #[arg(long, value_name = "FILE")]
+    agent_bin: Option<PathBuf>,
+    /// Where the agents' configurations and logs and the run log (run.log) go (default: a new directory under the system's temp dir).
+    #[arg(long, value_name = "DIR")]
+    run_dir: Option<PathBuf>,
+    /// TCP port of the harness on 127.0.0.1; agent i listens on PORT + 1 + i.
+    #[arg(long, default_value_t = 17447)]
+    base_port: u16,
+    /// Liveliness lease in milliseconds (wall clock): a frozen agent counts as lost after about this long.
+    #[arg(long, default_value_t = 1000)]
+    lease_ms: u64,
+    /// Freeze an agent with SIGSTOP: ID@T:DURATION in simulated seconds, e.g. 2@200:5 (repeatable).
+    #[arg(long, value_parser = parse_freeze)]
+    freeze: Vec<Freeze>,
+}
+
+#[derive(clap::Args)]
+struct ReplayArgs {
+    /// The run log (run.log in a SIL run directory).
+    log: PathBuf,
+    /// Which agent to replay (default: every agent).
+    #[arg(long)]
+    agent: Option<u16>,
+    /// Print JSON instead of a table.
+    #[arg(long)]
+    json: bool,
+}
+
+fn parse_freeze(s: &str) -> Result<Freeze, String> {
+    let bad = || format!("expected ID@T:DURATION like 2@200:5, got {s:?}");
+    let (id, rest) = s.split_once('@').ok_or_else(bad)?;
+    let (at, dur) = rest.split_once(':').ok_or_else(bad)?;
+    let agent = id.trim().parse().map_err(|_| bad())?;
+    let at_s: f64 = at.trim().parse().map_err(|_| bad())?;
+    let for_s: f64 = dur.trim().parse().map_err(|_| bad())?;
+    if !(at_s.is_finite() && at_s >= 0.0 && for_s.is_finite() && for_s > 0.0) {
+        return Err(bad());
+    }
+    Ok(Freeze { agent, at_s, for_s })
+}
+
 fn main() -> ExitCode {
     let cli: Cli = match hil_sim::cli::parse_args() {
         Ok(cli) => cli,
@@ -53,6 +112,8 @@ fn main() -> ExitCode {
     };
     let result = match cli.command {
         Command::Run(args) => run(args),
+        Command::Sil(args) => sil(args),
+        Command::Replay(args) => replay(args),
         Command::Maps { json } => {
             maps(json);
             Ok(())
@@ -76,6 +137,136 @@ fn run(a: RunArgs) -> Result<(), String> {
         .run(a.report.out.is_some())
         .map_err(|e| e.to_string())?;
     report(&scenario, &out, &a.report)
+}
+
+fn sil(a: SilArgs) -> Result<(), String> {
+    let scenario = Scenario {
+        model: a.run.model,
+        ..a.run.scenario.scenario(a.run.strategy)
+    };
+    let agent_bin = match a.agent_bin {
+        Some(p) => p,
+        None => std::env::current_exe()
+            .map_err(|e| format!("cannot find this program's directory: {e}"))?
+            .with_file_name("firmware-agent"),
+    };
+    let run_dir = a
+        .run_dir
+        .unwrap_or_else(|| std::env::temp_dir().join(format!("magec-sil-{}", std::process::id())));
+    let mut cfg = SilConfig::new(scenario.clone(), agent_bin, run_dir);
+    cfg.speedup = a.speedup;
+    cfg.base_port = a.base_port;
+    cfg.lease_ms = a.lease_ms;
+    cfg.freezes = a.freeze;
+    let out = sil::run(&cfg).map_err(|e| e.to_string())?;
+    let mut flat = summary_json(&scenario, &out.run);
+    let extras = serde_json::to_value(&out).unwrap_or_default();
+    for key in [
+        "agents_report",
+        "detections",
+        "latency",
+        "frames",
+        "log_path",
+        "speedup_asked",
+        "speedup_achieved",
+        "crashes",
+    ] {
+        flat[key] = extras[key].clone();
+    }
+    if let Some(dir) = &a.run.report.out {
+        write_outputs(dir, &out.run, &flat)
+            .map_err(|e| format!("cannot write to {}: {e}", dir.display()))?;
+    }
+    if a.run.report.json {
+        println!("{flat}");
+    } else {
+        print_summary(&scenario, &out.run);
+        print_sil(&out);
+    }
+    Ok(())
+}
+
+fn print_sil(out: &SilOutput) {
+    println!(
+        "  speed-up                {:8.1}×   (asked {}×)",
+        out.speedup_achieved, out.speedup_asked
+    );
+    if let Some(l) = out.latency {
+        println!(
+            "  one-way latency         {:8.0} µs median, {:.0} µs p99 ({} frames)",
+            l.median_us, l.p99_us, l.samples
+        );
+    }
+    for d in &out.detections {
+        let worst = d.delays_s.iter().map(|x| x.1).fold(0.0, f64::max);
+        println!(
+            "  {} of agent {} at {} s: noticed by {} peers, slowest after {:.3} s; missed by {:?}",
+            d.cause,
+            d.peer,
+            d.fault_sim_s,
+            d.delays_s.len(),
+            worst,
+            d.missed_by
+        );
+    }
+    for r in &out.agents_report {
+        println!(
+            "  agent {:2}  {:8?}  cpu {:6.2} s ({:.4} per sim s)  peak RSS {:5.1} MB",
+            r.id,
+            r.fate,
+            r.cpu_s.unwrap_or(f64::NAN),
+            r.cpu_per_sim_s.unwrap_or(f64::NAN),
+            r.peak_rss_bytes.map_or(f64::NAN, |b| b as f64 / 1e6),
+        );
+    }
+    println!(
+        "  crashes {}   run log {}",
+        out.crashes,
+        out.log_path.display()
+    );
+}
+
+fn replay(a: ReplayArgs) -> Result<(), String> {
+    let log = read_log(&a.log).map_err(|e| e.to_string())?;
+    let agents: Vec<u16> = match a.agent {
+        Some(id) => vec![id],
+        None => (0..log.header.agents.len() as u16).collect(),
+    };
+    let mut reports = Vec::new();
+    for id in agents {
+        match sil::replay::replay(&log, id) {
+            Ok(r) => reports.push(r),
+            // An agent killed before its first decision has nothing to replay.
+            Err(sil::replay::ReplayError::NoDecisions(_)) if a.agent.is_none() => {}
+            Err(e) => return Err(e.to_string()),
+        }
+    }
+    if a.json {
+        println!("{}", serde_json::to_value(&reports).unwrap_or_default());
+    } else {
+        for r in &reports {
+            println!(
+                "agent {:2} ({}): {}/{} decisions identical, {} peer frames applied, {} missing from the log{}",
+                r.agent,
+                r.strategy,
+                r.matched,
+                r.decisions,
+                r.frames_applied,
+                r.missing_frames,
+                r.first_mismatch
+                    .map(|m| format!(
+                        "; first difference #{} at {:.1} s at node {}: recorded {}, replayed {}",
+                        m.index, m.time_s, m.node, m.recorded_goal, m.replayed_goal
+                    ))
+                    .unwrap_or_default()
+            );
+        }
+    }
+    if reports.iter().all(|r| r.identical()) {
+        Ok(())
+    } else {
+        Err("the replay did not reproduce every decision".into())
+    }
 }
 
 fn maps(json: bool) {

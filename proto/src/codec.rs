@@ -24,13 +24,13 @@
 //! | `TaskRequest`, `Bid` | 34 |
 //! | `AttritionNotice` | 30 |
 //! | `State` | 41 |
-//! | `BeliefDigest` (256 values) | 1056 |
+//! | `BeliefDigest` (256 values) | 2080 |
 //! | `Pose` | 39 |
 //! | `Goal` | 38 |
 //! | `Clock` | 35 |
-//! | `Sensed` (256 nodes, 32 peers) | 2366 |
-//! | `Decision` (32 senders) | 207 |
-//! | any ([`MAX_ENCODED_LEN`]) | 2366 |
+//! | `Sensed` (256 nodes, 32 peers) | 3390 |
+//! | `Decision` (32 senders) | 212 |
+//! | any ([`MAX_ENCODED_LEN`]) | 3390 |
 //!
 //! An idleness vector of `n` values takes `4·n` bytes plus a length prefix.
 
@@ -56,7 +56,7 @@ pub const ENVELOPE_MAX_LEN: usize = Envelope::POSTCARD_MAX_SIZE;
 /// Most bytes a frame adds around its body: version, envelope and CRC (26).
 pub const FRAME_OVERHEAD: usize = 1 + ENVELOPE_MAX_LEN + CRC_LEN;
 
-/// Most bytes any encoded message takes (2366); a buffer this large always
+/// Most bytes any encoded message takes (3390); a buffer this large always
 /// suffices for [`encode`].
 pub const MAX_ENCODED_LEN: usize = 1 + Message::POSTCARD_MAX_SIZE + CRC_LEN;
 
@@ -238,9 +238,9 @@ mod tests {
             (
                 m(Body::BeliefDigest {
                     first: NodeId::MAX - (MAX_IDLENESS_NODES as NodeId - 1),
-                    last_visit_s: (0..MAX_IDLENESS_NODES).map(|i| i as f32).collect(),
+                    last_visit_s: (0..MAX_IDLENESS_NODES).map(|i| i as f64).collect(),
                 }),
-                1056,
+                2080,
             ),
             (
                 m(Body::Pose {
@@ -277,18 +277,19 @@ mod tests {
                         })
                         .collect(),
                 }),
-                2366,
+                3390,
             ),
             (
                 m(Body::Decision {
                     node: NodeId::MAX,
                     previous: NodeId::MAX,
                     goal: NodeId::MAX,
+                    pose_seq: u32::MAX,
                     sensed_seq: u32::MAX,
                     heard: (0..MAX_FLEET).map(|_| u32::MAX).collect(),
                     gone: u32::MAX,
                 }),
-                207,
+                212,
             ),
         ]
     }
@@ -319,7 +320,7 @@ mod tests {
     fn constants_match_the_documentation() {
         assert_eq!(ENVELOPE_MAX_LEN, 21);
         assert_eq!(FRAME_OVERHEAD, 26);
-        assert_eq!(MAX_ENCODED_LEN, 2366);
+        assert_eq!(MAX_ENCODED_LEN, 3390);
     }
 
     #[test]
@@ -439,7 +440,25 @@ mod tests {
 
         // Body tag 13 does not exist: version, envelope (three zero varints and
         // a zero f64), tag.
-        let mut payload = [PROTOCOL_VERSION, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 13, 0, 0, 0, 0];
+        let mut payload = [
+            PROTOCOL_VERSION,
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+            13,
+            0,
+            0,
+            0,
+            0,
+        ];
         assert_eq!(
             decode(with_crc(&mut payload, 13)),
             Err(DecodeError::Malformed)
@@ -451,7 +470,24 @@ mod tests {
         // Version, zero envelope, Idleness tag 2, first 0, then a length of 257
         // (varint 0x81 0x02).
         let mut payload = [0u8; 1200];
-        let head = [PROTOCOL_VERSION, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 2, 0, 0x81, 0x02];
+        let head = [
+            PROTOCOL_VERSION,
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+            2,
+            0,
+            0x81,
+            0x02,
+        ];
         payload[..head.len()].copy_from_slice(&head);
         let n = head.len() + 257 * 4 + 1;
         assert_eq!(

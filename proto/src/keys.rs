@@ -143,6 +143,11 @@ pub enum Wildcard {
 }
 
 impl Key {
+    /// `magec/<fleet>/agent/<id>/<topic>`.
+    pub fn agent(fleet: FleetId, id: AgentId, topic: AgentTopic) -> Key {
+        Key::Agent { fleet, id, topic }
+    }
+
     /// The key as text.
     pub fn to_key_string(&self) -> KeyString {
         let mut s = KeyString::new();
@@ -220,9 +225,8 @@ impl Wildcard {
 /// A decimal number without sign, leading zeros or surrounding text, so each
 /// id has exactly one key.
 fn number<T: core::str::FromStr>(s: &str) -> Option<T> {
-    let canonical = !s.is_empty()
-        && s.bytes().all(|b| b.is_ascii_digit())
-        && (s == "0" || !s.starts_with('0'));
+    let canonical =
+        !s.is_empty() && s.bytes().all(|b| b.is_ascii_digit()) && (s == "0" || !s.starts_with('0'));
     if canonical { s.parse().ok() } else { None }
 }
 
@@ -234,9 +238,13 @@ mod tests {
         AgentTopic::ALL
             .into_iter()
             .map(move |topic| Key::Agent { fleet, id, topic })
-            .chain([RobotTopic::Pose, RobotTopic::Sense, RobotTopic::Goal].map(|topic| {
-                Key::Robot { fleet, id, topic }
-            }))
+            .chain(
+                [RobotTopic::Pose, RobotTopic::Sense, RobotTopic::Goal].map(|topic| Key::Robot {
+                    fleet,
+                    id,
+                    topic,
+                }),
+            )
             .chain([
                 Key::Alive { fleet, id },
                 Key::Clock { fleet },
@@ -258,7 +266,10 @@ mod tests {
             id: AgentId::MAX,
             topic: AgentTopic::Decision,
         };
-        assert_eq!(longest.to_key_string(), "magec/4294967295/agent/65535/decision");
+        assert_eq!(
+            longest.to_key_string(),
+            "magec/4294967295/agent/65535/decision"
+        );
     }
 
     #[test]

@@ -22,9 +22,9 @@ pub const MAX_IDLENESS_NODES: usize = 256;
 pub type IdlenessVec = heapless::Vec<f32, MAX_IDLENESS_NODES>;
 
 /// Last-visit times in seconds of fleet time, one per node from some first
-/// node on ([`Body::BeliefDigest`]). `f32` keeps a whole map in one frame;
-/// at an hour of fleet time it still resolves a quarter of a millisecond.
-pub type LastVisitVec = heapless::Vec<f32, MAX_IDLENESS_NODES>;
+/// node on ([`Body::BeliefDigest`]). `f64`, like every fleet time: on the
+/// system clock (UNIX seconds) an `f32` would resolve only minutes.
+pub type LastVisitVec = heapless::Vec<f64, MAX_IDLENESS_NODES>;
 
 /// Most robots one fleet has: the size of [`Body::Decision`]'s per-sender
 /// table and of [`Body::Sensed`]'s peer list.
@@ -39,7 +39,7 @@ pub const MAX_SEEN_NODES: usize = MAX_IDLENESS_NODES;
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, MaxSize)]
 pub struct SeenNode {
     pub node: NodeId,
-    pub last_visit_s: f32,
+    pub last_visit_s: f64,
 }
 
 /// Another robot within the observation radius: on the edge `from → to` at
@@ -136,13 +136,15 @@ pub enum Body {
     /// recorded run can be replayed ([`Body::Decision`] is an audit record;
     /// no agent acts on it). At `node` (reached from `previous`, equal to
     /// `node` before the first move) the agent chose `goal`, with the
-    /// robot's sensing of sequence number `sensed_seq` (0: none yet), having
+    /// robot's pose of sequence number `pose_seq` and its sensing of
+    /// sequence number `sensed_seq` (0: none yet), having
     /// heard every peer message up to sequence number `heard[s]` from each
     /// sender `s`, and believing the peers of bit mask `gone` lost.
     Decision {
         node: NodeId,
         previous: NodeId,
         goal: NodeId,
+        pose_seq: u32,
         sensed_seq: u32,
         heard: heapless::Vec<u32, MAX_FLEET>,
         gone: u32,
@@ -174,7 +176,9 @@ impl fmt::Display for Invalid {
         f.write_str(match self {
             Invalid::NonFinite => "a time, position, idleness or bid is NaN or infinite",
             Invalid::Negative => "an idleness or bid is negative",
-            Invalid::NodeOutOfRange => "an idleness or last-visit vector runs past the largest node id",
+            Invalid::NodeOutOfRange => {
+                "an idleness or last-visit vector runs past the largest node id"
+            }
         })
     }
 }
@@ -214,10 +218,10 @@ impl Message {
                 if usize::from(*first) + last_visit_s.len() > usize::from(NodeId::MAX) + 1 {
                     return Err(Invalid::NodeOutOfRange);
                 }
-                last_visit_s.iter().try_for_each(|&v| finite(v))
+                last_visit_s.iter().try_for_each(|&v| time(v))
             }
             Body::Sensed { nodes, peers } => {
-                nodes.iter().try_for_each(|n| finite(n.last_visit_s))?;
+                nodes.iter().try_for_each(|n| time(n.last_visit_s))?;
                 peers.iter().try_for_each(|p| {
                     finite(p.x_m)?;
                     finite(p.y_m)

@@ -67,7 +67,7 @@ fn body() -> impl Strategy<Value = Body> {
             }
         }),
         (
-            prop::collection::vec(cost(), 0..=MAX_IDLENESS_NODES),
+            prop::collection::vec(time(), 0..=MAX_IDLENESS_NODES),
             0..=NodeId::MAX - MAX_IDLENESS_NODES as NodeId
         )
             .prop_map(|(values, first)| Body::BeliefDigest {
@@ -82,7 +82,7 @@ fn body() -> impl Strategy<Value = Body> {
         (any::<u16>(), coord(), coord()).prop_map(|(node, x_m, y_m)| Body::Goal { node, x_m, y_m }),
         time().prop_map(|time_s| Body::Clock { time_s }),
         (
-            prop::collection::vec((any::<u16>(), cost()), 0..=MAX_SEEN_NODES),
+            prop::collection::vec((any::<u16>(), time()), 0..=MAX_SEEN_NODES),
             prop::collection::vec(
                 (any::<u16>(), any::<u16>(), any::<u16>(), coord(), coord()),
                 0..=MAX_FLEET
@@ -105,19 +105,22 @@ fn body() -> impl Strategy<Value = Body> {
                     .collect(),
             }),
         (
-            any::<(u16, u16, u16, u32, u32)>(),
+            any::<(u16, u16, u16, u32, u32, u32)>(),
             prop::collection::vec(any::<u32>(), 0..=MAX_FLEET)
         )
-            .prop_map(|((node, previous, goal, sensed_seq, gone), heard)| {
-                Body::Decision {
-                    node,
-                    previous,
-                    goal,
-                    sensed_seq,
-                    heard: heard.into_iter().collect(),
-                    gone,
+            .prop_map(
+                |((node, previous, goal, pose_seq, sensed_seq, gone), heard)| {
+                    Body::Decision {
+                        node,
+                        previous,
+                        goal,
+                        pose_seq,
+                        sensed_seq,
+                        heard: heard.into_iter().collect(),
+                        gone,
+                    }
                 }
-            }),
+            ),
     ]
 }
 

@@ -1,0 +1,954 @@
+//! The onboard agent's logic, without any I/O: frames in, frames out.
+//!
+//! [`Agent`] is what the `firmware-agent` binary runs between its Zenoh
+//! link and its robot, and what `hil-sim replay` runs on a recorded log. It
+//! takes raw frames (peer messages, the robot's pose and sensing, the fleet
+//! clock, liveliness changes), folds them into its [`Belief`], detects when
+//! the robot reaches a node, asks its [`Strategy`] for the next goal, and
+//! queues what it has to say as encoded frames ([`Agent::pop_outgoing`]).
+//!
+//! Everything it needs is allocated in [`Agent::new`]: frames are decoded
+//! into values on the stack and encoded into a fixed ring of buffers, the
+//! sensing is kept in fixed vectors, the telemetry is written by
+//! `serde-json-core`. The path message in → belief → observation → policy →
+//! goal out makes no heap allocation of its own (tract's run inside the
+//! MAGEC strategy does; `tests/allocations.rs` counts both).
+//!
+//! The handling of a peer message is the simulated world's (visit reports
+//! into the belief, the peer table, then the strategy), so a strategy behaves
+//! alike in both; the agent adds the belief digest (a peer that missed
+//! messages catches up) and liveliness (a peer whose token vanished is
+//! treated as lost, like an attrition notice).
+
+use std::sync::Arc;
+
+use nalgebra::Point2;
+use proto::keys::{AgentTopic, Key, RobotTopic};
+use proto::{
+    AgentId, Body, Envelope, FleetId, LastVisitVec, MAX_ENCODED_LEN, MAX_FLEET, MAX_SEEN_NODES,
+    MONITOR_ID, Message, NodeId, SeenNode, SeenPeer,
+};
+use serde::Serialize;
+
+use crate::belief::{Belief, CLOCK_SKEW_S};
+use crate::loss::ReceiveLoss;
+use crate::map::Map;
+use crate::observation::Location;
+use crate::strategy::{Context, MessageContext, Perception, Strategy, WAIT_S};
+
+/// Most frames waiting to be published. One decision queues at most a
+/// decision record, a goal and the strategy's messages; the periodic state,
+/// digest and telemetry add three.
+pub const OUTBOX_FRAMES: usize = 32;
+
+/// How long after a decision the strategy is told that the messages it set
+/// off have settled ([`Strategy::on_settled`]): over a real link there is no
+/// moment when nothing is in flight, so the agent allows this much fleet time
+/// for replies (DTAP's bids).
+pub const SETTLE_S: f64 = 0.5;
+
+/// Largest telemetry document.
+const TELEMETRY_MAX_LEN: usize = 512;
+
+/// Where the agent's notion of time comes from.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ClockSource {
+    /// The simulation clock as soon as one is heard on `magec/<fleet>/clock`,
+    /// else the system clock.
+    #[default]
+    Auto,
+    /// Always the system clock (UNIX seconds).
+    System,
+    /// Only the simulation clock: nothing happens until it is heard.
+    Sim,
+}
+
+/// What the agent is made of; see `AgentConfig` for the user-facing form.
+pub struct AgentSetup {
+    pub fleet: FleetId,
+    pub id: AgentId,
+    /// Robots in the fleet (ids `0..fleet_size`).
+    pub fleet_size: usize,
+    pub map: Arc<Map>,
+    pub strategy: Box<dyn Strategy>,
+    /// Fold what the robot senses within its radius into the belief at each
+    /// decision (the learned policy's agents do, as in training).
+    pub fuse_perception: bool,
+    /// Sensed nodes and peers farther than this from the robot are ignored,
+    /// metres (`f64::INFINITY`: all).
+    pub obs_radius_m: f64,
+    /// The robot has reached a node when its pose is this close, metres.
+    pub goal_tolerance_m: f32,
+    /// Periods of the state message, the belief digest and the telemetry,
+    /// seconds of fleet time.
+    pub state_period_s: f64,
+    pub digest_period_s: f64,
+    pub telemetry_period_s: f64,
+    pub clock: ClockSource,
+    /// Receive-side fault injection (the SIL harness's message loss).
+    pub loss: Option<ReceiveLoss>,
+}
+
+/// One frame to publish on `key`.
+pub struct Outgoing {
+    pub key: Key,
+    len: usize,
+    bytes: [u8; MAX_ENCODED_LEN],
+}
+
+impl Outgoing {
+    pub fn frame(&self) -> &[u8] {
+        &self.bytes[..self.len]
+    }
+}
+
+/// Something worth a log line.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Notice {
+    /// The robot's first pose placed it at (or heading for) `node`.
+    Started { node: NodeId, now: f64 },
+    /// Peer `peer`'s liveliness token vanished: it is treated as lost.
+    PeerLost { peer: AgentId, now: f64 },
+    /// A peer believed lost is back.
+    PeerBack { peer: AgentId, now: f64 },
+    /// At `node` the strategy chose `goal`; the robot heads for `next`.
+    Decided {
+        node: NodeId,
+        goal: NodeId,
+        next: NodeId,
+        now: f64,
+    },
+}
+
+/// Message and decision counters (the telemetry's).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+pub struct Counters {
+    /// Peer messages accepted and applied.
+    pub msgs_in: u64,
+    /// Frames queued for publication.
+    pub msgs_out: u64,
+    /// Peer messages lost on purpose (fault injection) or evicted from a full
+    /// receive ring (reported by the link, [`Agent::note_ring_overflow`]).
+    pub msgs_dropped: u64,
+    /// Frames refused: malformed, of another fleet, a sender that is not the
+    /// key's or not in the fleet, a body on the wrong topic.
+    pub msgs_rejected: u64,
+    /// Applied messages the strategy or belief ignored (unknown node or agent).
+    pub msgs_ignored: u64,
+    /// Frames that could not be queued: the outbox was full.
+    pub outbox_overflow: u64,
+    pub decisions: u64,
+    /// Goals that were not nodes of the map (the robot waited instead).
+    pub invalid_goals: u64,
+}
+
+/// Where the robot is going on the graph.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Nav {
+    /// The node reached last.
+    at: NodeId,
+    /// The node left before that, if it has moved.
+    previous: Option<NodeId>,
+    /// The node it drives to, or `None` while waiting at `at`.
+    target: Option<NodeId>,
+    /// While waiting: when to decide again.
+    wait_until: f64,
+}
+
+/// The latest sensing of the robot's surroundings.
+struct Sensing {
+    seq: u32,
+    nodes: heapless::Vec<SeenNode, MAX_SEEN_NODES>,
+    peers: heapless::Vec<SeenPeer, MAX_FLEET>,
+}
+
+/// The agent of one robot.
+pub struct Agent {
+    fleet: FleetId,
+    id: AgentId,
+    fleet_size: usize,
+    map: Arc<Map>,
+    belief: Belief,
+    strategy: Box<dyn Strategy>,
+    fuse_perception: bool,
+    obs_radius_m: f64,
+    goal_tolerance_m: f32,
+    periods: [f64; 3],
+    clock: ClockSource,
+    loss: Option<ReceiveLoss>,
+
+    sim_time: Option<f64>,
+    wall_time: f64,
+    pose: Option<Point2<f32>>,
+    pose_seq: u32,
+    nav: Option<Nav>,
+    sensing: Sensing,
+    /// Highest sequence number heard from each sender (0: none).
+    heard: [u32; MAX_FLEET],
+    /// Peers believed lost (bit per id), and peers whose token was seen.
+    gone: u32,
+    alive: u32,
+    /// Next due time of the state message, digest and telemetry.
+    due: [f64; 3],
+    settle_at: Option<f64>,
+    belief_changed_at: f64,
+    seq: u32,
+    /// The strategy's latest answer.
+    last_goal: NodeId,
+    outbox: heapless::Deque<Outgoing, OUTBOX_FRAMES>,
+    counters: Counters,
+}
+
+const STATE: usize = 0;
+const DIGEST: usize = 1;
+const TELEMETRY: usize = 2;
+
+/// Why a setup cannot run.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum SetupError {
+    #[error("fleet_size {0} is outside 1..={MAX_FLEET}")]
+    FleetSize(usize),
+    #[error("agent id {id} is not below fleet_size {fleet_size}")]
+    AgentId { id: AgentId, fleet_size: usize },
+    #[error("{name} = {value} must be positive and finite")]
+    Period { name: &'static str, value: f64 },
+    #[error("goal_tolerance_m = {0} must be positive and finite")]
+    Tolerance(f32),
+}
+
+impl Agent {
+    /// An agent ready to run; everything it uses later is allocated here.
+    pub fn new(setup: AgentSetup) -> Result<Agent, SetupError> {
+        if setup.fleet_size == 0 || setup.fleet_size > MAX_FLEET {
+            return Err(SetupError::FleetSize(setup.fleet_size));
+        }
+        if usize::from(setup.id) >= setup.fleet_size {
+            return Err(SetupError::AgentId {
+                id: setup.id,
+                fleet_size: setup.fleet_size,
+            });
+        }
+        for (name, value) in [
+            ("state period", setup.state_period_s),
+            ("digest period", setup.digest_period_s),
+            ("telemetry period", setup.telemetry_period_s),
+        ] {
+            if !(value.is_finite() && value > 0.0) {
+                return Err(SetupError::Period { name, value });
+            }
+        }
+        if !(setup.goal_tolerance_m.is_finite() && setup.goal_tolerance_m > 0.0) {
+            return Err(SetupError::Tolerance(setup.goal_tolerance_m));
+        }
+        let nodes = setup.map.node_count();
+        Ok(Agent {
+            fleet: setup.fleet,
+            id: setup.id,
+            fleet_size: setup.fleet_size,
+            belief: Belief::with_fleet(nodes, setup.fleet_size),
+            map: setup.map,
+            strategy: setup.strategy,
+            fuse_perception: setup.fuse_perception,
+            obs_radius_m: setup.obs_radius_m,
+            goal_tolerance_m: setup.goal_tolerance_m,
+            periods: [
+                setup.state_period_s,
+                setup.digest_period_s,
+                setup.telemetry_period_s,
+            ],
+            clock: setup.clock,
+            loss: setup.loss,
+            sim_time: None,
+            wall_time: 0.0,
+            pose: None,
+            pose_seq: 0,
+            nav: None,
+            sensing: Sensing {
+                seq: 0,
+                nodes: heapless::Vec::new(),
+                peers: heapless::Vec::new(),
+            },
+            heard: [0; MAX_FLEET],
+            gone: 0,
+            alive: 0,
+            due: [f64::NEG_INFINITY; 3],
+            settle_at: None,
+            belief_changed_at: 0.0,
+            seq: 0,
+            last_goal: 0,
+            outbox: heapless::Deque::new(),
+            counters: Counters::default(),
+        })
+    }
+
+    pub fn id(&self) -> AgentId {
+        self.id
+    }
+
+    pub fn belief(&self) -> &Belief {
+        &self.belief
+    }
+
+    pub fn counters(&self) -> Counters {
+        self.counters
+    }
+
+    /// The strategy's name.
+    pub fn strategy_name(&self) -> &'static str {
+        self.strategy.name()
+    }
+
+    /// Peers believed lost, one bit per id.
+    pub fn gone_mask(&self) -> u32 {
+        self.gone
+    }
+
+    /// Fleet time, seconds: the simulation clock if one is used, else the
+    /// system clock given to the last call.
+    pub fn now(&self) -> f64 {
+        match (self.clock, self.sim_time) {
+            (ClockSource::System, _) | (_, None) => self.wall_time,
+            (_, Some(t)) => t,
+        }
+    }
+
+    /// Whether time can be told: with [`ClockSource::Sim`], not before the
+    /// first clock tick.
+    fn has_time(&self) -> bool {
+        self.clock != ClockSource::Sim || self.sim_time.is_some()
+    }
+
+    /// Tells the agent the system time (UNIX seconds); the binary calls it
+    /// before every batch of frames.
+    pub fn set_wall_time(&mut self, unix_s: f64) {
+        if unix_s.is_finite() {
+            self.wall_time = unix_s;
+        }
+    }
+
+    /// The link evicted `n` more frames from a full receive ring.
+    pub fn note_ring_overflow(&mut self, n: u64) {
+        self.counters.msgs_dropped += n;
+    }
+
+    /// The next frame to publish.
+    pub fn pop_outgoing(&mut self) -> Option<Outgoing> {
+        self.outbox.pop_front()
+    }
+
+    /// A frame from peer `from` on `agent/<from>/<topic>`.
+    pub fn on_peer_frame(&mut self, from: AgentId, topic: AgentTopic, frame: &[u8]) {
+        let Ok(msg) = proto::decode(frame) else {
+            self.counters.msgs_rejected += 1;
+            return;
+        };
+        let env = msg.envelope;
+        let sender = usize::from(env.sender);
+        if env.fleet != self.fleet
+            || env.sender != from
+            || from == self.id
+            || sender >= self.fleet_size
+            || AgentTopic::of(&msg.body) != Some(topic)
+        {
+            self.counters.msgs_rejected += 1;
+            return;
+        }
+        self.heard[sender] = self.heard[sender].max(env.seq);
+        if let Some(loss) = self.loss.as_mut()
+            && !loss.delivers(from, env.seq)
+        {
+            self.counters.msgs_dropped += 1;
+            return;
+        }
+        self.counters.msgs_in += 1;
+        let now = self.now();
+        let known = match &msg.body {
+            // Where a peer is goes to telemetry and tools; the policy
+            // places peers from their intents, as in training.
+            Body::State { .. } | Body::Decision { .. } => true,
+            Body::BeliefDigest {
+                first,
+                last_visit_s,
+            } => self.merge_digest(*first, last_visit_s, now),
+            body => {
+                let before = self.belief_stamp();
+                let fits = self.belief.apply(body, now) && self.belief.note_peer(from, body, now);
+                if self.belief_stamp() != before {
+                    self.belief_changed_at = now;
+                }
+                let ctx = MessageContext {
+                    map: &self.map,
+                    now,
+                    agent: self.id,
+                    belief: &self.belief,
+                };
+                let handled = self.strategy.on_message(&ctx, from, body);
+                self.drain_strategy();
+                fits && handled
+            }
+        };
+        if !known {
+            self.counters.msgs_ignored += 1;
+        }
+    }
+
+    /// The robot's pose (`robot/<id>/pose`). On the first one the patrol
+    /// starts; each one may complete an arrival and set off a decision.
+    pub fn on_pose_frame(&mut self, frame: &[u8]) -> Option<Notice> {
+        let here = self.take_pose(frame)?;
+        if !self.has_time() {
+            return None;
+        }
+        let now = self.now();
+        let Some(nav) = self.nav else {
+            return Some(self.start(here, now));
+        };
+        match nav.target {
+            Some(t) if self.close_to(here, t) => self.arrive(t, now),
+            _ => None,
+        }
+    }
+
+    /// Takes the robot's pose from a pose frame without acting on it: a
+    /// replay gives the agent the pose a recorded decision was made with.
+    pub fn set_pose_for_replay(&mut self, frame: &[u8]) {
+        self.take_pose(frame);
+    }
+
+    fn take_pose(&mut self, frame: &[u8]) -> Option<Point2<f32>> {
+        let msg = self.own_robot_frame(frame)?;
+        let Body::Pose { x_m, y_m, .. } = msg.body else {
+            self.counters.msgs_rejected += 1;
+            return None;
+        };
+        let here = Point2::new(x_m, y_m);
+        self.pose = Some(here);
+        self.pose_seq = msg.envelope.seq;
+        Some(here)
+    }
+
+    /// What the robot senses (`robot/<id>/sense`); kept until the next one.
+    pub fn on_sense_frame(&mut self, frame: &[u8]) {
+        let Some(msg) = self.own_robot_frame(frame) else {
+            return;
+        };
+        let Body::Sensed { nodes, peers } = msg.body else {
+            self.counters.msgs_rejected += 1;
+            return;
+        };
+        self.sensing.seq = msg.envelope.seq;
+        self.sensing.nodes = nodes;
+        self.sensing.peers = peers;
+    }
+
+    /// A tick of the simulation clock (`magec/<fleet>/clock`).
+    pub fn on_clock_frame(&mut self, frame: &[u8]) {
+        match proto::decode(frame) {
+            Ok(Message {
+                envelope,
+                body: Body::Clock { time_s },
+            }) if envelope.fleet == self.fleet => {
+                // The clock only moves forward (a late tick is ignored).
+                if self.sim_time.is_none_or(|t| time_s > t) {
+                    self.sim_time = Some(time_s);
+                }
+            }
+            _ => self.counters.msgs_rejected += 1,
+        }
+    }
+
+    /// Peer `peer`'s liveliness token appeared.
+    pub fn on_peer_up(&mut self, peer: AgentId) -> Option<Notice> {
+        let bit = self.peer_bit(peer)?;
+        self.alive |= bit;
+        if self.gone & bit == 0 {
+            return None;
+        }
+        self.gone &= !bit;
+        self.belief.revive(peer);
+        Some(Notice::PeerBack {
+            peer,
+            now: self.now(),
+        })
+    }
+
+    /// Peer `peer`'s liveliness token vanished: it is treated as lost, as if
+    /// an attrition notice had arrived.
+    pub fn on_peer_down(&mut self, peer: AgentId) -> Option<Notice> {
+        let bit = self.peer_bit(peer)?;
+        self.alive &= !bit;
+        if self.gone & bit != 0 {
+            return None;
+        }
+        self.gone |= bit;
+        let now = self.now();
+        let notice = Body::AttritionNotice { lost: peer };
+        self.belief.note_peer(MONITOR_ID, &notice, now);
+        let ctx = MessageContext {
+            map: &self.map,
+            now,
+            agent: self.id,
+            belief: &self.belief,
+        };
+        self.strategy.on_message(&ctx, MONITOR_ID, &notice);
+        self.drain_strategy();
+        Some(Notice::PeerLost { peer, now })
+    }
+
+    /// Runs what is due at the current time: a wait that ended (decide
+    /// again), the strategy's settling, the periodic state, digest and
+    /// telemetry. Call it after every batch of frames.
+    pub fn tick(&mut self) -> Option<Notice> {
+        if !self.has_time() {
+            return None;
+        }
+        let now = self.now();
+        let mut notice = None;
+        if let Some(nav) = self.nav {
+            if nav.target.is_none() && now >= nav.wait_until {
+                notice = self.arrive(nav.at, now);
+            }
+            if self.settle_at.is_some_and(|t| now >= t) {
+                self.settle_at = None;
+                let ctx = MessageContext {
+                    map: &self.map,
+                    now,
+                    agent: self.id,
+                    belief: &self.belief,
+                };
+                self.strategy.on_settled(&ctx);
+                self.drain_strategy();
+            }
+            for task in [STATE, DIGEST, TELEMETRY] {
+                if now >= self.due[task] {
+                    self.due[task] = now + self.periods[task];
+                    match task {
+                        STATE => self.send_state(nav, now),
+                        DIGEST => self.send_digest(now),
+                        _ => self.send_telemetry(nav, now),
+                    }
+                }
+            }
+        }
+        notice
+    }
+
+    /// Sets the simulation clock (a replay's, which has no clock frames).
+    pub fn set_sim_time(&mut self, t: f64) {
+        if t.is_finite() {
+            self.sim_time = Some(t);
+        }
+    }
+
+    /// Replays one recorded decision: the robot reached `node` from
+    /// `previous` at `now` (frames heard before it already given to the
+    /// agent); returns the goal the strategy chooses.
+    pub fn replay_decision(&mut self, node: NodeId, previous: Option<NodeId>, now: f64) -> NodeId {
+        self.sim_time = Some(now);
+        if self.nav.is_none() {
+            // The recorded robots start on their nodes, so the patrol
+            // started at the first decision.
+            self.start_belief(now);
+        }
+        self.nav = Some(Nav {
+            at: previous.unwrap_or(node),
+            previous,
+            target: Some(node),
+            wait_until: now,
+        });
+        self.arrive(node, now);
+        self.outbox.clear();
+        self.last_goal
+    }
+
+    fn start(&mut self, here: Point2<f32>, now: f64) -> Notice {
+        let node = self.nearest_node(here);
+        self.start_belief(now);
+        self.nav = Some(Nav {
+            at: node,
+            previous: None,
+            target: Some(node),
+            wait_until: now,
+        });
+        if self.close_to(here, node) {
+            self.arrive(node, now);
+        } else {
+            self.send_goal(node, now);
+        }
+        Notice::Started { node, now }
+    }
+
+    /// Every node counts as visited when the patrol starts (time 0 in a
+    /// simulation; the start time on the system clock).
+    fn start_belief(&mut self, now: f64) {
+        for u in 0..self.map.node_count() {
+            self.belief.record_visit(u as NodeId, now);
+        }
+        self.belief_changed_at = now;
+    }
+
+    /// The robot is at `node`: record the visit, decide, send.
+    fn arrive(&mut self, node: NodeId, now: f64) -> Option<Notice> {
+        let nav = self.nav?;
+        let previous = if nav.at != node {
+            Some(nav.at)
+        } else {
+            nav.previous
+        };
+        self.belief.record_visit(node, now);
+        if self.fuse_perception {
+            let view = self.view();
+            let mut seen: heapless::Vec<(NodeId, f64), MAX_SEEN_NODES> = heapless::Vec::new();
+            view.visible_nodes(&mut |u, t| {
+                let _ = seen.push((u, t));
+            });
+            for (u, t) in seen {
+                self.belief.record_visit(u, t.min(now + CLOCK_SKEW_S));
+            }
+        }
+        let view = SensedView {
+            map: &self.map,
+            sensing: &self.sensing,
+            me: self.id,
+            pose: self.pose,
+            radius: self.obs_radius_m,
+        };
+        let ctx = Context {
+            map: &self.map,
+            now,
+            agent: self.id,
+            node,
+            previous,
+            belief: &self.belief,
+            perception: &view,
+        };
+        let goal = self.strategy.decide(&ctx);
+        self.counters.decisions += 1;
+        let next = if usize::from(goal) >= self.map.node_count() {
+            self.counters.invalid_goals += 1;
+            node
+        } else if goal == node || self.map.edge_length(node, goal).is_some() {
+            goal
+        } else {
+            self.map.next_hop(node, goal)
+        };
+        self.last_goal = goal;
+        let record = Body::Decision {
+            node,
+            previous: previous.unwrap_or(node),
+            goal,
+            pose_seq: self.pose_seq,
+            sensed_seq: self.sensing.seq,
+            heard: self.heard[..self.fleet_size].iter().copied().collect(),
+            gone: self.gone,
+        };
+        self.send(
+            Key::agent(self.fleet, self.id, AgentTopic::Decision),
+            record,
+            now,
+        );
+        self.drain_strategy();
+        self.settle_at = Some(now + SETTLE_S);
+        let moving = next != node;
+        self.nav = Some(Nav {
+            at: node,
+            previous: if moving { Some(node) } else { previous },
+            target: moving.then_some(next),
+            wait_until: now + WAIT_S,
+        });
+        if moving {
+            self.send_goal(next, now);
+        }
+        Some(Notice::Decided {
+            node,
+            goal,
+            next,
+            now,
+        })
+    }
+
+    fn send_goal(&mut self, node: NodeId, now: f64) {
+        let p = self.map.position(node);
+        let key = Key::Robot {
+            fleet: self.fleet,
+            id: self.id,
+            topic: RobotTopic::Goal,
+        };
+        self.send(
+            key,
+            Body::Goal {
+                node,
+                x_m: p.x,
+                y_m: p.y,
+            },
+            now,
+        );
+    }
+
+    /// The state message; the current goal goes out again with it, so a
+    /// robot base that missed it (or restarted) gets it within a period.
+    fn send_state(&mut self, nav: Nav, now: f64) {
+        let (x_m, y_m) = self.pose.map_or((0.0, 0.0), |p| (p.x, p.y));
+        let next = nav.target.unwrap_or(nav.at);
+        let body = Body::State {
+            x_m,
+            y_m,
+            from: nav.at,
+            next,
+        };
+        self.send(
+            Key::agent(self.fleet, self.id, AgentTopic::State),
+            body,
+            now,
+        );
+        if let Some(t) = nav.target {
+            self.send_goal(t, now);
+        }
+    }
+
+    fn send_digest(&mut self, now: f64) {
+        let n = self.map.node_count();
+        let mut first = 0;
+        while first < n {
+            let count = (n - first).min(proto::MAX_IDLENESS_NODES);
+            let last_visit_s: LastVisitVec = (first..first + count)
+                .map(|u| self.belief.last_visit(u as NodeId))
+                .collect();
+            let body = Body::BeliefDigest {
+                first: first as NodeId,
+                last_visit_s,
+            };
+            self.send(
+                Key::agent(self.fleet, self.id, AgentTopic::Belief),
+                body,
+                now,
+            );
+            first += count;
+        }
+    }
+
+    fn send_telemetry(&mut self, nav: Nav, now: f64) {
+        let mut peers_alive: heapless::Vec<AgentId, MAX_FLEET> = heapless::Vec::new();
+        for p in 0..self.fleet_size as AgentId {
+            if p != self.id && self.alive & (1 << p) != 0 && self.gone & (1 << p) == 0 {
+                let _ = peers_alive.push(p);
+            }
+        }
+        let (x_m, y_m) = self.pose.map_or((0.0, 0.0), |p| (p.x, p.y));
+        let t = Telemetry {
+            id: self.id,
+            time_s: now,
+            x_m,
+            y_m,
+            from: nav.at,
+            next: nav.target.unwrap_or(nav.at),
+            strategy: self.strategy.name(),
+            belief_age_s: now - self.belief_changed_at,
+            peers_alive,
+            counters: self.counters,
+        };
+        let key = Key::Telemetry {
+            fleet: self.fleet,
+            id: self.id,
+        };
+        let mut out = Outgoing {
+            key,
+            len: 0,
+            bytes: [0; MAX_ENCODED_LEN],
+        };
+        match serde_json_core::to_slice(&t, &mut out.bytes[..TELEMETRY_MAX_LEN]) {
+            Ok(len) => {
+                out.len = len;
+                self.queue(out);
+            }
+            Err(_) => self.counters.outbox_overflow += 1,
+        }
+    }
+
+    /// Encodes `body` in a new envelope and queues it.
+    fn send(&mut self, key: Key, body: Body, now: f64) {
+        self.seq = self.seq.wrapping_add(1);
+        let msg = Message {
+            envelope: Envelope {
+                fleet: self.fleet,
+                sender: self.id,
+                seq: self.seq,
+                time_s: now,
+            },
+            body,
+        };
+        let mut out = Outgoing {
+            key,
+            len: 0,
+            bytes: [0; MAX_ENCODED_LEN],
+        };
+        match proto::encode(&msg, &mut out.bytes) {
+            Ok(frame) => {
+                out.len = frame.len();
+                self.queue(out);
+            }
+            // A body the codec refuses (a NaN from a broken sensor) never
+            // leaves the robot.
+            Err(_) => self.counters.outbox_overflow += 1,
+        }
+    }
+
+    fn queue(&mut self, out: Outgoing) {
+        match self.outbox.push_back(out) {
+            Ok(()) => self.counters.msgs_out += 1,
+            Err(_) => self.counters.outbox_overflow += 1,
+        }
+    }
+
+    /// Sends what the strategy queued, on the topic of each body.
+    fn drain_strategy(&mut self) {
+        let now = self.now();
+        while let Some(body) = self.strategy.poll_outbox() {
+            match AgentTopic::of(&body) {
+                Some(topic) => self.send(Key::agent(self.fleet, self.id, topic), body, now),
+                None => self.counters.outbox_overflow += 1,
+            }
+        }
+    }
+
+    fn merge_digest(&mut self, first: NodeId, values: &LastVisitVec, now: f64) -> bool {
+        let mut fits = true;
+        let mut changed = false;
+        for (i, &t) in values.iter().enumerate() {
+            let u = usize::from(first) + i;
+            if u >= self.map.node_count() {
+                fits = false;
+                continue;
+            }
+            let before = self.belief.last_visit(u as NodeId);
+            self.belief
+                .record_visit(u as NodeId, t.min(now + CLOCK_SKEW_S));
+            changed |= self.belief.last_visit(u as NodeId) != before;
+        }
+        if changed {
+            self.belief_changed_at = now;
+        }
+        fits
+    }
+
+    /// The sum of the believed last visits: since a merge only ever raises
+    /// them, it changes exactly when a message changed the belief.
+    fn belief_stamp(&self) -> f64 {
+        (0..self.belief.len())
+            .map(|u| self.belief.last_visit(u as NodeId))
+            .sum()
+    }
+
+    fn own_robot_frame(&mut self, frame: &[u8]) -> Option<Message> {
+        match proto::decode(frame) {
+            Ok(msg) if msg.envelope.fleet == self.fleet && msg.envelope.sender == self.id => {
+                Some(msg)
+            }
+            _ => {
+                self.counters.msgs_rejected += 1;
+                None
+            }
+        }
+    }
+
+    fn view(&self) -> SensedView<'_> {
+        SensedView {
+            map: &self.map,
+            sensing: &self.sensing,
+            me: self.id,
+            pose: self.pose,
+            radius: self.obs_radius_m,
+        }
+    }
+
+    fn peer_bit(&self, peer: AgentId) -> Option<u32> {
+        (peer != self.id && usize::from(peer) < self.fleet_size).then(|| 1u32 << peer)
+    }
+
+    fn close_to(&self, p: Point2<f32>, node: NodeId) -> bool {
+        nalgebra::distance(&p, &self.map.position(node)) <= self.goal_tolerance_m
+    }
+
+    fn nearest_node(&self, p: Point2<f32>) -> NodeId {
+        let mut best = (f32::INFINITY, 0);
+        for (u, q) in self.map.positions().iter().enumerate() {
+            let d = nalgebra::distance(&p, q);
+            if d < best.0 {
+                best = (d, u);
+            }
+        }
+        best.1 as NodeId
+    }
+}
+
+/// The telemetry document (`magec/<fleet>/telemetry/<id>`, JSON).
+#[derive(Serialize)]
+struct Telemetry {
+    id: AgentId,
+    time_s: f64,
+    x_m: f32,
+    y_m: f32,
+    from: NodeId,
+    next: NodeId,
+    strategy: &'static str,
+    /// Seconds since a message last changed the belief.
+    belief_age_s: f64,
+    peers_alive: heapless::Vec<AgentId, MAX_FLEET>,
+    #[serde(flatten)]
+    counters: Counters,
+}
+
+/// The latest sensing as a [`Perception`], cut to the observation radius
+/// around the robot's pose.
+struct SensedView<'a> {
+    map: &'a Map,
+    sensing: &'a Sensing,
+    me: AgentId,
+    pose: Option<Point2<f32>>,
+    radius: f64,
+}
+
+impl SensedView<'_> {
+    fn within(&self, p: Point2<f32>) -> bool {
+        self.radius.is_infinite()
+            || self
+                .pose
+                .is_some_and(|q| f64::from(nalgebra::distance(&p, &q)) <= self.radius)
+    }
+}
+
+impl Perception for SensedView<'_> {
+    fn visible_nodes(&self, f: &mut dyn FnMut(NodeId, f64)) {
+        let n = self.map.node_count();
+        for s in &self.sensing.nodes {
+            if usize::from(s.node) < n && self.within(self.map.position(s.node)) {
+                f(s.node, s.last_visit_s);
+            }
+        }
+    }
+
+    fn visible_peers(&self, f: &mut dyn FnMut(AgentId, Location)) {
+        let n = self.map.node_count();
+        for p in &self.sensing.peers {
+            let position = Point2::new(p.x_m, p.y_m);
+            if p.agent == self.me
+                || usize::from(p.from) >= n
+                || usize::from(p.to) >= n
+                || !self.within(position)
+            {
+                continue;
+            }
+            let location = if p.from == p.to {
+                Location::AtNode(p.from)
+            } else {
+                Location::OnEdge {
+                    from: p.from,
+                    to: p.to,
+                    position,
+                }
+            };
+            f(p.agent, location);
+        }
+    }
+}

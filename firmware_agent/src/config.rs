@@ -1,0 +1,363 @@
+//! The agent's configuration: a JSON file, flags on top, checked field by
+//! field before anything starts.
+//!
+//! ```json
+//! {
+//!   "fleet": 1, "agent": 0, "fleet_size": 6,
+//!   "map": "cumberland", "strategy": "magec", "model": "magec-lean-int8",
+//!   "origins": [3, 17, 25, 30, 8, 12],
+//!   "link": { "listen": ["tcp/127.0.0.1:7448"], "connect": ["tcp/127.0.0.1:7447"], "lease_ms": 1000 },
+//!   "obs_radius_m": 40.0, "telemetry_hz": 1.0
+//! }
+//! ```
+//!
+//! Every field but `fleet`, `agent`, `fleet_size`, `map` and `strategy` has
+//! a default ([`AgentConfig`] documents each). Unknown fields are refused, so a
+//! misspelt option is an error rather than silently ignored.
+
+use std::path::Path;
+use std::sync::Arc;
+
+use proto::{AgentId, FleetId, MAX_FLEET, NodeId};
+use serde::{Deserialize, Serialize};
+
+use crate::agent::{AgentSetup, ClockSource};
+use crate::link::LinkSettings;
+use crate::loss::{LossModel, ReceiveLoss};
+use crate::map::{self, Map};
+use crate::policy::{self, Capacity};
+use crate::strategy::{self, FleetPlan, StrategyKind};
+
+/// Everything one agent needs to know.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AgentConfig {
+    /// The fleet (the `<fleet>` of the key expressions `magec/<fleet>/...`).
+    pub fleet: FleetId,
+    /// This robot's id, `0..fleet_size`.
+    pub agent: AgentId,
+    /// Robots in the fleet at the start (at most 32).
+    pub fleet_size: usize,
+    /// A shipped map's name or a path to a patrolling_sim `.graph` file.
+    pub map: String,
+    /// `magec` or a classic strategy (`cyclic`, `sebs`, ...).
+    pub strategy: String,
+    /// MAGEC's actor: a shipped model's name or a path to an ONNX file.
+    #[serde(default = "default_model")]
+    pub model: String,
+    /// Start node of every robot of the fleet, by id (the deployment plan;
+    /// `dtag`, `dtap` and `ahpa` need it). Empty: unknown.
+    #[serde(default)]
+    pub origins: Vec<NodeId>,
+    /// Zenoh endpoints and the liveliness lease.
+    #[serde(default)]
+    pub link: LinkSettings,
+    /// Sensed nodes and robots farther than this are ignored, metres;
+    /// `null` for unlimited.
+    #[serde(default)]
+    pub obs_radius_m: Option<f64>,
+    /// Telemetry documents per second of fleet time.
+    #[serde(default = "one")]
+    pub telemetry_hz: f64,
+    /// State messages per second of fleet time.
+    #[serde(default = "one")]
+    pub state_hz: f64,
+    /// Seconds of fleet time between belief digests.
+    #[serde(default = "digest_period")]
+    pub digest_period_s: f64,
+    /// The fleet's nominal speed, m/s (MAGEC dead-reckons unseen peers).
+    #[serde(default = "speed")]
+    pub speed_mps: f64,
+    /// The robot has reached a node when its pose is this close, metres.
+    #[serde(default = "tolerance")]
+    pub goal_tolerance_m: f32,
+    /// `auto` (the simulator's clock once heard, else the system clock),
+    /// `system` or `sim`.
+    #[serde(default)]
+    pub clock: ClockSource,
+    /// Seed of the strategy's tie-breaking.
+    #[serde(default)]
+    pub seed: u64,
+    /// Receive-side message loss, for tests and the SIL harness only.
+    #[serde(default)]
+    pub fault_injection: Option<FaultInjection>,
+}
+
+/// Peer messages dropped on purpose at reception.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FaultInjection {
+    pub loss: LossModel,
+    pub seed: u64,
+}
+
+fn default_model() -> String {
+    policy::DEFAULT_MODEL.to_string()
+}
+fn one() -> f64 {
+    1.0
+}
+fn digest_period() -> f64 {
+    10.0
+}
+fn speed() -> f64 {
+    strategy::NOMINAL_SPEED_MPS
+}
+fn tolerance() -> f32 {
+    0.5
+}
+
+/// What is wrong with a configuration.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("cannot read config {path}: {source}")]
+    Io {
+        path: String,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("config {path}: {source}")]
+    Json {
+        path: String,
+        #[source]
+        source: serde_json::Error,
+    },
+    #[error("config field `{field}`: {problem}")]
+    Field {
+        field: &'static str,
+        problem: String,
+    },
+}
+
+fn field(field: &'static str, problem: impl Into<String>) -> ConfigError {
+    ConfigError::Field {
+        field,
+        problem: problem.into(),
+    }
+}
+
+impl AgentConfig {
+    /// Reads a JSON configuration file (not yet checked: see [`check`](Self::check)).
+    pub fn load(path: &Path) -> Result<AgentConfig, ConfigError> {
+        let shown = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+            path: shown.clone(),
+            source,
+        })?;
+        serde_json::from_str(&text).map_err(|source| ConfigError::Json {
+            path: shown,
+            source,
+        })
+    }
+
+    /// Checks every field that needs no file: ranges, finiteness, the
+    /// strategy's name.
+    pub fn check(&self) -> Result<StrategyKind, ConfigError> {
+        if self.fleet_size == 0 || self.fleet_size > MAX_FLEET {
+            return Err(field(
+                "fleet_size",
+                format!("{} is outside 1..={MAX_FLEET}", self.fleet_size),
+            ));
+        }
+        if usize::from(self.agent) >= self.fleet_size {
+            return Err(field(
+                "agent",
+                format!("{} is not below fleet_size {}", self.agent, self.fleet_size),
+            ));
+        }
+        let kind =
+            StrategyKind::parse(&self.strategy).map_err(|e| field("strategy", e.to_string()))?;
+        if !self.origins.is_empty() && self.origins.len() != self.fleet_size {
+            return Err(field(
+                "origins",
+                format!(
+                    "{} start nodes for a fleet of {} (give one per robot, or none)",
+                    self.origins.len(),
+                    self.fleet_size
+                ),
+            ));
+        }
+        if self.origins.is_empty()
+            && matches!(
+                kind,
+                StrategyKind::Dtag | StrategyKind::Dtap | StrategyKind::Ahpa
+            )
+        {
+            return Err(field(
+                "origins",
+                format!("{} needs every robot's start node", kind.name()),
+            ));
+        }
+        for (name, v) in [
+            ("telemetry_hz", self.telemetry_hz),
+            ("state_hz", self.state_hz),
+            ("digest_period_s", self.digest_period_s),
+            ("speed_mps", self.speed_mps),
+            ("goal_tolerance_m", f64::from(self.goal_tolerance_m)),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(field(name, format!("{v} must be positive and finite")));
+            }
+        }
+        if let Some(r) = self.obs_radius_m
+            && !(r.is_finite() && r >= 0.0)
+        {
+            return Err(field(
+                "obs_radius_m",
+                format!("{r} must be a distance in metres (null for unlimited)"),
+            ));
+        }
+        if self.link.lease_ms == 0 {
+            return Err(field("link.lease_ms", "must be at least 1 ms"));
+        }
+        if let Some(f) = &self.fault_injection {
+            f.loss
+                .validate()
+                .map_err(|e| field("fault_injection.loss", e.to_string()))?;
+        }
+        Ok(kind)
+    }
+
+    /// Checks the configuration, loads the map (and the model for MAGEC) and
+    /// builds the agent's parts.
+    pub fn setup(&self) -> Result<AgentSetup, ConfigError> {
+        let kind = self.check()?;
+        let map = map::load(&self.map).map_err(|e| field("map", e.to_string()))?;
+        if let Some(&bad) = self
+            .origins
+            .iter()
+            .find(|&&o| usize::from(o) >= map.node_count())
+        {
+            return Err(field(
+                "origins",
+                format!(
+                    "node {bad} is not on {} ({} nodes)",
+                    map.name(),
+                    map.node_count()
+                ),
+            ));
+        }
+        let origins = if self.origins.is_empty() {
+            vec![0; self.fleet_size]
+        } else {
+            self.origins.clone()
+        };
+        let mut plan = FleetPlan::new(&map, origins).with_speed(self.speed_mps);
+        if kind == StrategyKind::Magec {
+            let capacity = Capacity::for_map(&map, self.fleet_size);
+            let model =
+                policy::load(&self.model, capacity).map_err(|e| field("model", e.to_string()))?;
+            plan = plan.with_policy(Arc::new(model));
+        }
+        let strategy = strategy::build(kind, &map, &plan, self.agent, self.seed)
+            .map_err(|e| field("strategy", e.to_string()))?;
+        Ok(AgentSetup {
+            fleet: self.fleet,
+            id: self.agent,
+            fleet_size: self.fleet_size,
+            map: Arc::new(map),
+            strategy,
+            fuse_perception: kind == StrategyKind::Magec,
+            obs_radius_m: self.obs_radius_m.unwrap_or(f64::INFINITY),
+            goal_tolerance_m: self.goal_tolerance_m,
+            state_period_s: 1.0 / self.state_hz,
+            digest_period_s: self.digest_period_s,
+            telemetry_period_s: 1.0 / self.telemetry_hz,
+            clock: self.clock,
+            loss: self
+                .fault_injection
+                .as_ref()
+                .map(|f| ReceiveLoss::new(f.loss.clone(), f.seed, self.agent, self.fleet_size)),
+        })
+    }
+
+    /// The map this configuration names, loaded.
+    pub fn load_map(&self) -> Result<Map, ConfigError> {
+        map::load(&self.map).map_err(|e| field("map", e.to_string()))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn minimal() -> &'static str {
+        r#"{"fleet": 1, "agent": 2, "fleet_size": 6, "map": "cumberland", "strategy": "cyclic"}"#
+    }
+
+    fn parse(text: &str) -> Result<AgentConfig, serde_json::Error> {
+        serde_json::from_str(text)
+    }
+
+    #[test]
+    fn defaults_fill_the_rest() {
+        let c = parse(minimal()).unwrap();
+        assert_eq!(c.model, policy::DEFAULT_MODEL);
+        assert_eq!(
+            (c.telemetry_hz, c.state_hz, c.digest_period_s),
+            (1.0, 1.0, 10.0)
+        );
+        assert_eq!(c.link, LinkSettings::default());
+        assert_eq!(c.clock, ClockSource::Auto);
+        assert_eq!(c.check().unwrap(), StrategyKind::Cyclic);
+        let setup = c.setup().unwrap();
+        assert_eq!(setup.map.name(), "cumberland");
+        assert!(setup.obs_radius_m.is_infinite());
+    }
+
+    #[test]
+    fn unknown_fields_and_bad_json_name_the_place() {
+        let e = parse(r#"{"fleet": 1, "agnet": 2}"#)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("agnet"), "{e}");
+        let e = parse("{\"fleet\": 1,\n \"agent\": -1}").unwrap_err();
+        assert_eq!(e.line(), 2);
+    }
+
+    #[test]
+    fn bad_values_name_the_field() {
+        let cases = [
+            ("fleet_size", "0", "fleet_size"),
+            ("agent", "9", "agent"),
+            ("strategy", r#""magic""#, "strategy"),
+            ("telemetry_hz", "0", "telemetry_hz"),
+            ("obs_radius_m", "-1", "obs_radius_m"),
+            ("origins", "[1, 2]", "origins"),
+            (
+                "fault_injection",
+                r#"{"loss": {"model": "bernoulli", "delivery": 2.0}, "seed": 1}"#,
+                "fault_injection.loss",
+            ),
+        ];
+        for (key, value, name) in cases {
+            let mut doc: serde_json::Value = serde_json::from_str(minimal()).unwrap();
+            doc[key] = serde_json::from_str(value).unwrap();
+            let c: AgentConfig = serde_json::from_value(doc).unwrap();
+            match c.check() {
+                Err(ConfigError::Field { field, .. }) => assert_eq!(field, name, "{key}"),
+                other => panic!("{key}: {other:?}"),
+            }
+        }
+        let c = parse(&minimal().replace("cumberland", "atlantis")).unwrap();
+        match c.setup() {
+            Err(ConfigError::Field { field, problem }) => {
+                assert_eq!(field, "map");
+                assert!(problem.contains("atlantis"), "{problem}");
+            }
+            other => panic!("{:?}", other.err()),
+        }
+    }
+
+    #[test]
+    fn strategies_that_plan_need_origins() {
+        let c = parse(&minimal().replace("cyclic", "ahpa")).unwrap();
+        assert!(matches!(
+            c.check(),
+            Err(ConfigError::Field {
+                field: "origins",
+                ..
+            })
+        ));
+    }
+}

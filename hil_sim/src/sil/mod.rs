@@ -1,0 +1,882 @@
+//! The software-in-the-loop harness: real `firmware-agent` processes, one
+//! per robot, talking over Zenoh on loopback, driving simulated robots.
+//!
+//! The harness is the world around the agents. It opens a Zenoh peer on
+//! `tcp/127.0.0.1:<base_port>` (multicast scouting off, so nothing leaves the
+//! machine), starts the agents one by one (agent `i` listens on
+//! `base_port + 1 + i` and connects to the harness and to every agent before
+//! it, so the fleet is a full mesh without discovery), and then steps the
+//! simulation: every `step_s` it moves each robot towards its latest goal
+//! with the kinematic model ([`crate::kinematics`]), records true visits,
+//! publishes the clock, each robot's measured pose and (less often) what it
+//! senses within the observation radius, and sleeps so that simulated time
+//! runs `speedup` times faster than the wall clock.
+//!
+//! Faults: at the attrition times the lowest-id live agent is SIGKILLed;
+//! optional freezes SIGSTOP an agent for a while; message loss is injected at
+//! each receiver (the agents' `fault_injection`, seeded per run, Bernoulli or
+//! bursty as the scenario says). Every frame on the fleet's keys is recorded
+//! ([`record`]) for `hil-sim replay` ([`replay`]).
+
+pub mod fleet;
+pub mod record;
+pub mod replay;
+
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex, mpsc};
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+use firmware_agent::agent::ClockSource;
+use firmware_agent::config::{AgentConfig, FaultInjection};
+use firmware_agent::link::{LinkSettings, zenoh_config};
+use firmware_agent::loss::LossModel;
+use firmware_agent::map::Map;
+use nalgebra::Point2;
+use proto::keys::{AgentTopic, Key, RobotTopic, Wildcard};
+use proto::{
+    AgentId, Body, Envelope, FleetId, MAX_ENCODED_LEN, MAX_FLEET, MONITOR_ID, Message, NodeId,
+    SeenNode, SeenPeer,
+};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+use zenoh::Wait;
+
+use crate::kinematics::{KinematicLimits, PoseNoise, Unicycle};
+use crate::metrics::IdlenessTracker;
+use crate::scenario::{RunOutput, Scenario, ScenarioError};
+use crate::world::{Start, WorldSummary, derive_seed};
+use fleet::{AgentProcess, Fate, LivenessEvent};
+use record::{Header, LOG_VERSION, Record, Recorder};
+
+/// An agent frozen with SIGSTOP at `at_s` for `for_s` seconds of simulated
+/// time.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct Freeze {
+    pub agent: AgentId,
+    pub at_s: f64,
+    pub for_s: f64,
+}
+
+/// Everything a SIL run needs besides the scenario.
+#[derive(Clone, Debug)]
+pub struct SilConfig {
+    pub scenario: Scenario,
+    /// Simulated seconds per wall-clock second.
+    pub speedup: f64,
+    /// The `firmware-agent` binary.
+    pub agent_bin: PathBuf,
+    /// Where the agents' configurations and logs and the run log go.
+    pub out_dir: PathBuf,
+    /// The harness listens here; agent `i` on `base_port + 1 + i`.
+    pub base_port: u16,
+    pub fleet: FleetId,
+    /// Liveliness lease of every session, milliseconds of wall time.
+    pub lease_ms: u64,
+    /// Simulation step, seconds.
+    pub step_s: f64,
+    /// Pose messages per simulated second (every step at most).
+    pub pose_hz: f64,
+    /// Sensing messages per simulated second.
+    pub sense_hz: f64,
+    pub noise: PoseNoise,
+    pub freezes: Vec<Freeze>,
+    /// How long an agent may take to come up (load its model, join).
+    pub startup_timeout: Duration,
+}
+
+impl SilConfig {
+    /// Defaults for `scenario`: 20× faster than real time, 10 Hz steps and
+    /// poses, 2 Hz sensing, a 1 s lease.
+    pub fn new(scenario: Scenario, agent_bin: PathBuf, out_dir: PathBuf) -> SilConfig {
+        SilConfig {
+            scenario,
+            speedup: 20.0,
+            agent_bin,
+            out_dir,
+            base_port: 17447,
+            fleet: 1,
+            lease_ms: 1000,
+            step_s: 0.1,
+            pose_hz: 10.0,
+            sense_hz: 2.0,
+            noise: PoseNoise::default(),
+            freezes: Vec::new(),
+            startup_timeout: Duration::from_secs(60),
+        }
+    }
+}
+
+/// Distance within which a robot's true position counts as a visit,
+/// metres: the agents' arrival tolerance plus five standard deviations of
+/// the default pose noise, so every arrival an agent detects is a visit.
+pub const VISIT_RADIUS_M: f32 = 0.6;
+
+/// The agents' arrival tolerance (their `goal_tolerance_m`), metres.
+pub const ARRIVAL_TOLERANCE_M: f32 = 0.5;
+
+/// What one agent process did.
+#[derive(Clone, Debug, Serialize)]
+pub struct AgentReport {
+    pub id: AgentId,
+    pub fate: Fate,
+    pub exit: Option<String>,
+    pub cpu_s: Option<f64>,
+    /// CPU seconds per simulated second it was alive.
+    pub cpu_per_sim_s: Option<f64>,
+    pub peak_rss_bytes: Option<u64>,
+    /// Its last telemetry document (message counters, peers alive).
+    pub telemetry: Option<serde_json::Value>,
+    /// Peers it logged as lost.
+    pub peers_lost: Vec<AgentId>,
+    /// Log lines that were errors or not JSON (a panic message would be one).
+    pub log_errors: Vec<String>,
+}
+
+/// How the survivors noticed one fault.
+#[derive(Clone, Debug, Serialize)]
+pub struct Detection {
+    pub peer: AgentId,
+    /// `sigkill` or `sigstop`.
+    pub cause: &'static str,
+    pub fault_sim_s: f64,
+    /// Wall-clock delay from the signal to each observer's log line, seconds.
+    pub delays_s: Vec<(AgentId, f64)>,
+    /// Agents alive at the time that never logged it.
+    pub missed_by: Vec<AgentId>,
+}
+
+/// One-way latency of agents' frames to the harness on loopback, from the
+/// senders' Zenoh timestamps.
+#[derive(Clone, Copy, Debug, Serialize)]
+pub struct Latency {
+    pub samples: usize,
+    pub median_us: f64,
+    pub p99_us: f64,
+    pub max_us: f64,
+}
+
+/// What a SIL run produced.
+#[derive(Clone, Debug, Serialize)]
+pub struct SilOutput {
+    #[serde(flatten)]
+    pub run: RunOutput,
+    pub agents_report: Vec<AgentReport>,
+    pub detections: Vec<Detection>,
+    pub latency: Option<Latency>,
+    /// Frames recorded, per family.
+    pub frames: FrameCounts,
+    pub log_path: PathBuf,
+    pub speedup_asked: f64,
+    pub speedup_achieved: f64,
+    /// Agent processes that crashed (exited on their own or failed to stop).
+    pub crashes: usize,
+}
+
+/// Frames the harness saw.
+#[derive(Clone, Copy, Debug, Default, Serialize)]
+pub struct FrameCounts {
+    pub peer_messages: u64,
+    pub decisions: u64,
+    pub goals: u64,
+    pub telemetry: u64,
+    pub harness: u64,
+    pub total: u64,
+}
+
+/// Why a SIL run could not be carried out.
+#[derive(Debug, thiserror::Error)]
+pub enum SilError {
+    #[error(transparent)]
+    Scenario(#[from] ScenarioError),
+    #[error("--speedup must be positive and finite, got {0}")]
+    Speedup(f64),
+    #[error("the SIL harness runs at most {MAX_FLEET} agents, asked for {0}")]
+    TooManyAgents(usize),
+    #[error("agent binary {path}: {problem}")]
+    AgentBinary { path: String, problem: String },
+    #[error("{what}: {source}")]
+    Io {
+        what: String,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("zenoh: {0}")]
+    Zenoh(String),
+    #[error("agent {agent} did not come up within {timeout:?} (see {log})")]
+    Startup {
+        agent: AgentId,
+        timeout: Duration,
+        log: String,
+    },
+    #[error("freeze of agent {0}: there is no such agent")]
+    FreezeAgent(AgentId),
+}
+
+fn io(what: impl Into<String>) -> impl FnOnce(std::io::Error) -> SilError {
+    let what = what.into();
+    move |source| SilError::Io { what, source }
+}
+
+/// State shared with Zenoh's callbacks.
+struct Shared {
+    sim_bits: AtomicU64,
+    goals: Mutex<Vec<Option<(NodeId, Point2<f32>)>>>,
+    telemetry: Mutex<Vec<Option<serde_json::Value>>>,
+    alive_tokens: Mutex<Vec<bool>>,
+    latencies_ns: Mutex<Vec<u64>>,
+    counts: Mutex<FrameCounts>,
+    /// Live agents right now, to count message copies (as the world does).
+    live: AtomicU64,
+    copies: AtomicU64,
+}
+
+impl Shared {
+    fn sim_s(&self) -> f64 {
+        f64::from_bits(self.sim_bits.load(Ordering::Relaxed))
+    }
+}
+
+fn unix_ns() -> u64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64)
+}
+
+/// A simulated robot.
+struct Robot {
+    body: Unicycle,
+    /// The node it last visited (its start node at first).
+    last_node: NodeId,
+    /// The node within the visit radius, if any (a visit counts on entry).
+    inside: Option<NodeId>,
+    alive: bool,
+    /// Simulated time it was removed (for CPU per simulated second).
+    died_s: Option<f64>,
+}
+
+/// Runs one SIL scenario.
+pub fn run(cfg: &SilConfig) -> Result<SilOutput, SilError> {
+    let started = Instant::now();
+    let sc = &cfg.scenario;
+    if !(cfg.speedup.is_finite() && cfg.speedup > 0.0) {
+        return Err(SilError::Speedup(cfg.speedup));
+    }
+    if sc.agents > MAX_FLEET {
+        return Err(SilError::TooManyAgents(sc.agents));
+    }
+    if let Some(f) = cfg
+        .freezes
+        .iter()
+        .find(|f| usize::from(f.agent) >= sc.agents)
+    {
+        return Err(SilError::FreezeAgent(f.agent));
+    }
+    if !cfg.agent_bin.is_file() {
+        return Err(SilError::AgentBinary {
+            path: cfg.agent_bin.display().to_string(),
+            problem: "no such file (build it with `cargo build --release -p firmware_agent`)"
+                .into(),
+        });
+    }
+    // Checks the scenario and its map and model, as `hil-sim run` does.
+    let (map, plan, starts) = sc.prepare()?;
+    std::fs::create_dir_all(&cfg.out_dir)
+        .map_err(io(format!("create {}", cfg.out_dir.display())))?;
+
+    let configs = agent_configs(cfg, &plan.origins);
+    let log_path = cfg.out_dir.join("run.log");
+    let recorder = Recorder::create(
+        &log_path,
+        Header {
+            version: LOG_VERSION,
+            fleet: cfg.fleet,
+            scenario: serde_json::to_value(sc).unwrap_or_default(),
+            agents: configs.clone(),
+        },
+    )
+    .map_err(io(format!("create {}", log_path.display())))?;
+
+    let n = sc.agents;
+    let shared = Arc::new(Shared {
+        sim_bits: AtomicU64::new(0f64.to_bits()),
+        goals: Mutex::new(vec![None; n]),
+        telemetry: Mutex::new(vec![None; n]),
+        alive_tokens: Mutex::new(vec![false; n]),
+        latencies_ns: Mutex::new(Vec::new()),
+        counts: Mutex::new(FrameCounts::default()),
+        live: AtomicU64::new(n as u64),
+        copies: AtomicU64::new(0),
+    });
+
+    let settings = LinkSettings {
+        listen: vec![format!("tcp/127.0.0.1:{}", cfg.base_port)],
+        connect: Vec::new(),
+        lease_ms: cfg.lease_ms,
+    };
+    let zconf = zenoh_config(&settings).map_err(|e| SilError::Zenoh(e.to_string()))?;
+    let session = zenoh::open(zconf)
+        .wait()
+        .map_err(|e| SilError::Zenoh(e.to_string()))?;
+    let zerr = |e: zenoh::Error| SilError::Zenoh(e.to_string());
+
+    let tx = recorder.sender();
+    let sh = shared.clone();
+    let fleet_id = cfg.fleet;
+    let _all = session
+        .declare_subscriber(Wildcard::All.to_key_string(fleet_id).as_str())
+        .callback(move |sample| on_frame(&sh, &tx, &sample))
+        .wait()
+        .map_err(zerr)?;
+    let sh = shared.clone();
+    let tx = recorder.sender();
+    let _alive = session
+        .liveliness()
+        .declare_subscriber(Wildcard::Alive.to_key_string(fleet_id).as_str())
+        .history(true)
+        .callback(move |sample| {
+            let Some(Key::Alive { id, .. }) = Key::parse(sample.key_expr().as_str()) else {
+                return;
+            };
+            let up = sample.kind() == zenoh::sample::SampleKind::Put;
+            if let Ok(mut a) = sh.alive_tokens.lock()
+                && let Some(slot) = a.get_mut(usize::from(id))
+            {
+                *slot = up;
+            }
+            let _ = tx.send(Record::Event {
+                wall_ns: unix_ns(),
+                sim_s: sh.sim_s(),
+                event: if up { "token_up" } else { "token_down" }.into(),
+                agent: Some(id),
+            });
+        })
+        .wait()
+        .map_err(zerr)?;
+    let events = recorder.sender();
+    let event = |event: &str, agent: Option<AgentId>, sim_s: f64| {
+        let _ = events.send(Record::Event {
+            wall_ns: unix_ns(),
+            sim_s,
+            event: event.into(),
+            agent,
+        });
+    };
+
+    // Start the agents one at a time, each once the previous ones listen.
+    let mut procs: Vec<AgentProcess> = Vec::with_capacity(n);
+    for (i, c) in configs.iter().enumerate() {
+        let id = i as AgentId;
+        let path = cfg.out_dir.join(format!("agent-{i}.json"));
+        let text = serde_json::to_string_pretty(c).unwrap_or_default();
+        std::fs::write(&path, text).map_err(io(format!("write {}", path.display())))?;
+        let log = cfg.out_dir.join(format!("agent-{i}.log"));
+        let mut p = fleet::spawn(&cfg.agent_bin, id, &path, &log)
+            .map_err(io(format!("start {}", cfg.agent_bin.display())))?;
+        event("spawn", Some(id), 0.0);
+        let deadline = Instant::now() + cfg.startup_timeout;
+        loop {
+            let up = shared.alive_tokens.lock().map(|a| a[i]).unwrap_or(false);
+            if up {
+                break;
+            }
+            if !p.check_alive() || Instant::now() > deadline {
+                return Err(SilError::Startup {
+                    agent: id,
+                    timeout: cfg.startup_timeout,
+                    log: log.display().to_string(),
+                });
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        procs.push(p);
+    }
+    // Let the last connections between the agents settle.
+    std::thread::sleep(Duration::from_millis(300));
+
+    let mut robots: Vec<Robot> = starts
+        .iter()
+        .map(|s| {
+            let (node, position) = match *s {
+                Start::AtNode(u) => (u, map.position(u)),
+                Start::OnEdge {
+                    from,
+                    to,
+                    travelled_m,
+                } => {
+                    let (a, b) = (map.position(from), map.position(to));
+                    let len = nalgebra::distance(&a, &b).max(f32::EPSILON);
+                    (from, a + (b - a) * (travelled_m / len).min(1.0))
+                }
+            };
+            Robot {
+                body: Unicycle::at(position, 0.0),
+                last_node: node,
+                inside: None,
+                alive: true,
+                died_s: None,
+            }
+        })
+        .collect();
+
+    let publish = |key: Key, body: Body, sender: AgentId, seq: u32, t: f64, buf: &mut [u8]| {
+        let msg = Message {
+            envelope: Envelope {
+                fleet: fleet_id,
+                sender,
+                seq,
+                time_s: t,
+            },
+            body,
+        };
+        if let Ok(frame) = proto::encode(&msg, buf) {
+            let _ = session
+                .put(key.to_key_string().as_str(), frame.to_vec())
+                .wait();
+        }
+    };
+
+    let limits = KinematicLimits::for_speed(sc.speed_mps as f32);
+    let mut noise_rng = ChaCha8Rng::seed_from_u64(derive_seed(sc.seed, 400));
+    let mut truth = IdlenessTracker::new(map.node_count(), true);
+    let mut attrition: Vec<f64> = sc.attrition_s.clone();
+    attrition.sort_by(f64::total_cmp);
+    let mut attrition = attrition.into_iter().peekable();
+    let mut kills: Vec<(AgentId, f64, f64)> = Vec::new(); // (agent, sim, wall unix s)
+    let mut freezes: Vec<(Freeze, bool, bool, f64)> = cfg
+        .freezes
+        .iter()
+        .map(|&f| (f, false, false, 0.0))
+        .collect();
+    let mut buf = vec![0u8; MAX_ENCODED_LEN];
+    let steps = (sc.duration_s / cfg.step_s).round() as u64;
+    let pose_every = ((1.0 / cfg.pose_hz) / cfg.step_s).round().max(1.0) as u64;
+    let sense_every = ((1.0 / cfg.sense_hz) / cfg.step_s).round().max(1.0) as u64;
+    let mut seq: u32 = 0;
+    let wall0 = Instant::now();
+    let mut alive_count = n;
+    let dt = cfg.step_s as f32;
+
+    for k in 0..=steps {
+        let t = k as f64 * cfg.step_s;
+        shared.sim_bits.store(t.to_bits(), Ordering::Relaxed);
+        if k > 0 {
+            let goals = shared.goals.lock().map(|g| g.clone()).unwrap_or_default();
+            for (i, r) in robots.iter_mut().enumerate() {
+                if r.alive {
+                    r.body.step(goals[i].map(|g| g.1), &limits, dt);
+                }
+            }
+        }
+        truth.advance(t, alive_count);
+        for r in robots.iter_mut().filter(|r| r.alive) {
+            let near = nearest_within(&map, r.body.position, VISIT_RADIUS_M);
+            if near.is_some() && near != r.inside {
+                let u = near.unwrap_or(0);
+                truth.visit(usize::from(u));
+                r.last_node = u;
+            }
+            r.inside = near;
+        }
+        // Attrition: SIGKILL the lowest-id live agent.
+        while attrition.peek().is_some_and(|&a| a <= t) {
+            attrition.next();
+            if let Some(i) = robots.iter().position(|r| r.alive) {
+                robots[i].alive = false;
+                robots[i].died_s = Some(t);
+                alive_count -= 1;
+                shared.live.store(alive_count as u64, Ordering::Relaxed);
+                let wall = unix_ns() as f64 * 1e-9;
+                let _ = procs[i].kill();
+                kills.push((i as AgentId, t, wall));
+                event("sigkill", Some(i as AgentId), t);
+            }
+        }
+        for (f, stopped, resumed, wall) in freezes.iter_mut() {
+            let i = usize::from(f.agent);
+            if !*stopped && t >= f.at_s && robots[i].alive {
+                *stopped = true;
+                *wall = unix_ns() as f64 * 1e-9;
+                let _ = procs[i].freeze();
+                event("sigstop", Some(f.agent), t);
+            }
+            if *stopped && !*resumed && t >= f.at_s + f.for_s && robots[i].alive {
+                *resumed = true;
+                let _ = procs[i].thaw();
+                event("sigcont", Some(f.agent), t);
+            }
+        }
+        // A process that died on its own is a crash, and a lost robot.
+        if k % 10 == 0 {
+            for (i, p) in procs.iter_mut().enumerate() {
+                if robots[i].alive && !p.check_alive() {
+                    robots[i].alive = false;
+                    robots[i].died_s = Some(t);
+                    alive_count -= 1;
+                    shared.live.store(alive_count as u64, Ordering::Relaxed);
+                    event("crash", Some(i as AgentId), t);
+                }
+            }
+        }
+
+        seq = seq.wrapping_add(1);
+        publish(
+            Key::Clock { fleet: fleet_id },
+            Body::Clock { time_s: t },
+            MONITOR_ID,
+            seq,
+            t,
+            &mut buf,
+        );
+        if k % pose_every == 0 {
+            for (i, r) in robots.iter().enumerate().filter(|(_, r)| r.alive) {
+                let (p, heading) = r.body.measured(&cfg.noise, &mut noise_rng);
+                let key = Key::Robot {
+                    fleet: fleet_id,
+                    id: i as AgentId,
+                    topic: RobotTopic::Pose,
+                };
+                let body = Body::Pose {
+                    x_m: p.x,
+                    y_m: p.y,
+                    heading_rad: heading,
+                };
+                publish(key, body, i as AgentId, seq, t, &mut buf);
+            }
+        }
+        if k % sense_every == 0 {
+            let goals = shared.goals.lock().map(|g| g.clone()).unwrap_or_default();
+            for i in (0..n).filter(|&i| robots[i].alive) {
+                let body = sensing(&map, &robots, &goals, &truth, i, sc.obs_radius_m);
+                let key = Key::Robot {
+                    fleet: fleet_id,
+                    id: i as AgentId,
+                    topic: RobotTopic::Sense,
+                };
+                publish(key, body, i as AgentId, seq, t, &mut buf);
+            }
+        }
+        // Pace: simulated time runs `speedup` times the wall clock.
+        let target = Duration::from_secs_f64(t / cfg.speedup);
+        if let Some(wait) = target.checked_sub(wall0.elapsed()) {
+            std::thread::sleep(wait);
+        }
+    }
+    let sim_s = steps as f64 * cfg.step_s;
+    let loop_wall = wall0.elapsed().as_secs_f64();
+    truth.advance(sim_s, alive_count);
+
+    // Let the last frames arrive, then stop the survivors cleanly.
+    std::thread::sleep(Duration::from_millis(100));
+    for p in procs.iter_mut() {
+        p.stop(Duration::from_secs(5));
+    }
+    drop(_all);
+    drop(_alive);
+    let _ = session.close().wait();
+    drop(events);
+    let _ = recorder
+        .finish()
+        .map_err(io(format!("write {}", log_path.display())))?;
+
+    // Reports per agent, from the processes, their logs and telemetry.
+    let telemetry = shared
+        .telemetry
+        .lock()
+        .map(|t| t.clone())
+        .unwrap_or_default();
+    let mut liveness: Vec<LivenessEvent> = Vec::new();
+    let mut reports = Vec::with_capacity(n);
+    for (i, p) in procs.iter().enumerate() {
+        let log = fleet::read_agent_log(&p.log_path, i as AgentId).unwrap_or_default();
+        let alive_s = robots[i].died_s.unwrap_or(sim_s).max(cfg.step_s);
+        let mut peers_lost: Vec<AgentId> = log
+            .liveness
+            .iter()
+            .filter(|e| e.lost)
+            .map(|e| e.peer)
+            .collect();
+        peers_lost.sort_unstable();
+        peers_lost.dedup();
+        liveness.extend(log.liveness.iter().copied());
+        reports.push(AgentReport {
+            id: i as AgentId,
+            fate: p.fate,
+            exit: p.exit.clone(),
+            cpu_s: p.stats.map(|s| s.cpu_s),
+            cpu_per_sim_s: p.stats.map(|s| s.cpu_s / alive_s),
+            peak_rss_bytes: p.stats.map(|s| s.peak_rss_bytes),
+            telemetry: telemetry[i].clone(),
+            peers_lost,
+            log_errors: log.errors,
+        });
+    }
+    let detections = detections(&kills, &freezes, &liveness, &robots);
+    let crashes = reports.iter().filter(|r| r.fate == Fate::Crashed).count();
+    let latency = latency(&shared);
+    let frames = shared.counts.lock().map(|c| *c).unwrap_or_default();
+
+    let sum = |key: &str| -> u64 {
+        reports
+            .iter()
+            .filter_map(|r| r.telemetry.as_ref()?.get(key)?.as_u64())
+            .sum()
+    };
+    let summary = WorldSummary {
+        idleness: truth.summary(),
+        decisions: frames.decisions,
+        agents: n,
+        agents_lost: robots.iter().filter(|r| !r.alive).count(),
+        messages_sent: shared.copies.load(Ordering::Relaxed),
+        messages_delivered: sum("msgs_in"),
+        messages_dropped: sum("msgs_dropped"),
+        messages_ignored: sum("msgs_ignored"),
+        invalid_goals: sum("invalid_goals"),
+        sim_s,
+    };
+    Ok(SilOutput {
+        run: RunOutput {
+            summary,
+            map: map.name().to_string(),
+            strategy: sc.strategy.name().to_string(),
+            seed: sc.seed,
+            wall_s: started.elapsed().as_secs_f64(),
+            series: truth.take_series(),
+        },
+        agents_report: reports,
+        detections,
+        latency,
+        frames,
+        log_path,
+        speedup_asked: cfg.speedup,
+        speedup_achieved: sim_s / loop_wall.max(1e-9),
+        crashes,
+    })
+}
+
+/// Each agent's configuration: the scenario's strategy, map, model and
+/// radius, loopback endpoints, the simulation clock, and the scenario's
+/// message loss injected at reception with a per-run seed.
+fn agent_configs(cfg: &SilConfig, origins: &[NodeId]) -> Vec<AgentConfig> {
+    let sc = &cfg.scenario;
+    let loss = match sc.burst {
+        Some(b) => LossModel::bursty(sc.comms, b),
+        None => LossModel::Bernoulli { delivery: sc.comms },
+    };
+    let port = |i: usize| cfg.base_port as usize + 1 + i;
+    (0..sc.agents)
+        .map(|i| {
+            let mut connect = vec![format!("tcp/127.0.0.1:{}", cfg.base_port)];
+            connect.extend((0..i).map(|j| format!("tcp/127.0.0.1:{}", port(j))));
+            AgentConfig {
+                fleet: cfg.fleet,
+                agent: i as AgentId,
+                fleet_size: sc.agents,
+                map: sc.map.clone(),
+                strategy: sc.strategy.name().to_string(),
+                model: sc.model.clone(),
+                origins: origins.to_vec(),
+                link: LinkSettings {
+                    listen: vec![format!("tcp/127.0.0.1:{}", port(i))],
+                    connect,
+                    lease_ms: cfg.lease_ms,
+                },
+                obs_radius_m: sc.obs_radius_m.is_finite().then_some(sc.obs_radius_m),
+                telemetry_hz: 1.0,
+                state_hz: 1.0,
+                digest_period_s: 10.0,
+                speed_mps: sc.speed_mps,
+                goal_tolerance_m: ARRIVAL_TOLERANCE_M,
+                clock: ClockSource::Sim,
+                seed: derive_seed(sc.seed, i as u64),
+                fault_injection: (sc.strategy.communicates() && sc.comms < 1.0).then(|| {
+                    FaultInjection {
+                        loss: loss.clone(),
+                        seed: derive_seed(sc.seed, 300),
+                    }
+                }),
+            }
+        })
+        .collect()
+}
+
+/// Handles one frame seen on the fleet's keys: record it, and keep what the
+/// harness needs (goals, telemetry, latency, counts).
+fn on_frame(sh: &Shared, tx: &mpsc::Sender<Record>, sample: &zenoh::sample::Sample) {
+    let now = unix_ns();
+    let key_text = sample.key_expr().as_str();
+    let bytes = sample.payload().to_bytes();
+    let _ = tx.send(Record::Frame {
+        wall_ns: now,
+        sim_s: sh.sim_s(),
+        key: key_text.to_string(),
+        hex: hex::encode(&bytes),
+    });
+    let key = Key::parse(key_text);
+    let Ok(mut counts) = sh.counts.lock() else {
+        return;
+    };
+    counts.total += 1;
+    match key {
+        Some(Key::Agent { topic, .. }) => {
+            if topic == AgentTopic::Decision {
+                counts.decisions += 1;
+            } else {
+                counts.peer_messages += 1;
+                let live = sh.live.load(Ordering::Relaxed);
+                sh.copies
+                    .fetch_add(live.saturating_sub(1), Ordering::Relaxed);
+            }
+            if let Some(ts) = sample.timestamp() {
+                let sent = ts.get_time().as_nanos();
+                if let Ok(mut l) = sh.latencies_ns.lock() {
+                    l.push(now.saturating_sub(sent));
+                }
+            }
+        }
+        Some(Key::Robot {
+            id,
+            topic: RobotTopic::Goal,
+            ..
+        }) => {
+            counts.goals += 1;
+            if let Ok(Message {
+                body: Body::Goal { node, x_m, y_m },
+                ..
+            }) = proto::decode(&bytes)
+                && let Ok(mut g) = sh.goals.lock()
+                && let Some(slot) = g.get_mut(usize::from(id))
+            {
+                *slot = Some((node, Point2::new(x_m, y_m)));
+            }
+        }
+        Some(Key::Telemetry { id, .. }) => {
+            counts.telemetry += 1;
+            if let Ok(v) = serde_json::from_slice::<serde_json::Value>(&bytes)
+                && let Ok(mut t) = sh.telemetry.lock()
+                && let Some(slot) = t.get_mut(usize::from(id))
+            {
+                *slot = Some(v);
+            }
+        }
+        _ => counts.harness += 1,
+    }
+}
+
+/// The node within `radius` of `p`, if any (nodes are metres apart, so at
+/// most one is that close).
+fn nearest_within(map: &Map, p: Point2<f32>, radius: f32) -> Option<NodeId> {
+    map.positions()
+        .iter()
+        .position(|q| nalgebra::distance(&p, q) <= radius)
+        .map(|u| u as NodeId)
+}
+
+/// What robot `me` senses: nodes within the radius with their true last
+/// visit, and the other live robots within it with where they are on the
+/// graph (at the node they stand on, or on the edge to their goal).
+fn sensing(
+    map: &Map,
+    robots: &[Robot],
+    goals: &[Option<(NodeId, Point2<f32>)>],
+    truth: &IdlenessTracker,
+    me: usize,
+    radius: f64,
+) -> Body {
+    let here = robots[me].body.position;
+    let within =
+        |p: Point2<f32>| radius.is_infinite() || f64::from(nalgebra::distance(&here, &p)) <= radius;
+    let mut nodes = heapless::Vec::new();
+    for (u, q) in map.positions().iter().enumerate() {
+        if within(*q) {
+            let _ = nodes.push(SeenNode {
+                node: u as NodeId,
+                last_visit_s: truth.last_visit(u),
+            });
+        }
+    }
+    let mut peers = heapless::Vec::new();
+    for (j, r) in robots.iter().enumerate() {
+        if j == me || !r.alive || !within(r.body.position) {
+            continue;
+        }
+        let (from, to) = match (r.inside, goals[j]) {
+            (Some(u), _) => (u, u),
+            (None, Some((g, _))) => (r.last_node, g),
+            (None, None) => (r.last_node, r.last_node),
+        };
+        let _ = peers.push(SeenPeer {
+            agent: j as AgentId,
+            from,
+            to,
+            x_m: r.body.position.x,
+            y_m: r.body.position.y,
+        });
+    }
+    Body::Sensed { nodes, peers }
+}
+
+fn detections(
+    kills: &[(AgentId, f64, f64)],
+    freezes: &[(Freeze, bool, bool, f64)],
+    liveness: &[LivenessEvent],
+    robots: &[Robot],
+) -> Vec<Detection> {
+    let faults = kills
+        .iter()
+        .map(|&(a, sim, wall)| (a, "sigkill", sim, wall))
+        .chain(
+            freezes
+                .iter()
+                .filter(|f| f.1)
+                .map(|(f, _, _, wall)| (f.agent, "sigstop", f.at_s, *wall)),
+        );
+    faults
+        .map(|(peer, cause, sim, wall)| {
+            let mut delays_s = Vec::new();
+            let mut missed_by = Vec::new();
+            for (o, r) in robots.iter().enumerate() {
+                let o = o as AgentId;
+                // Observers alive at the fault (and still alive a little later).
+                let alive_then = o != peer && r.died_s.is_none_or(|d| d > sim);
+                if !alive_then {
+                    continue;
+                }
+                let first = liveness
+                    .iter()
+                    .filter(|e| {
+                        e.observer == o && e.peer == peer && e.lost && e.wall_unix_s >= wall - 1e-3
+                    })
+                    .map(|e| e.wall_unix_s)
+                    .min_by(f64::total_cmp);
+                match first {
+                    Some(w) => delays_s.push((o, w - wall)),
+                    None => missed_by.push(o),
+                }
+            }
+            Detection {
+                peer,
+                cause,
+                fault_sim_s: sim,
+                delays_s,
+                missed_by,
+            }
+        })
+        .collect()
+}
+
+fn latency(sh: &Shared) -> Option<Latency> {
+    let mut l = sh.latencies_ns.lock().ok()?.clone();
+    if l.is_empty() {
+        return None;
+    }
+    l.sort_unstable();
+    let at = |q: f64| l[((l.len() - 1) as f64 * q).round() as usize] as f64 / 1e3;
+    Some(Latency {
+        samples: l.len(),
+        median_us: at(0.5),
+        p99_us: at(0.99),
+        max_us: at(1.0),
+    })
+}

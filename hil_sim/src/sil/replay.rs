@@ -1,0 +1,239 @@
+//! Replay: feed a recorded SIL run back to one agent's decision logic and
+//! check that it makes the same decisions.
+//!
+//! Each decision an agent made is in the log as its `Decision` record: the
+//! node, the node it came from, the goal it chose, the pose and sensing it
+//! used, and how far it had heard each peer (the highest sequence number
+//! received from each). The replay rebuilds the agent from its recorded
+//! configuration ([`firmware_agent::agent::Agent`], the very code the
+//! binary runs) and, before each recorded decision, gives it every logged
+//! peer frame up to those sequence numbers (through the same receive-side
+//! loss, which decides per sequence number, so the same frames are lost),
+//! the recorded pose and sensing, and the liveliness changes it knew of.
+//! Belief merges are order-free, so the order across senders does not
+//! matter; a strategy whose message handling depends on the interleaving of
+//! senders (DTAP's auctions, CBLS's learning) may replay differently, and
+//! the report says where.
+
+use std::collections::{BTreeMap, HashMap};
+
+use firmware_agent::agent::Agent;
+use proto::keys::{AgentTopic, Key, RobotTopic};
+use proto::{AgentId, Body, NodeId};
+use serde::Serialize;
+
+use super::record::Log;
+
+/// The outcome of a replay.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ReplayReport {
+    pub agent: AgentId,
+    pub strategy: String,
+    /// Recorded decisions replayed, and how many chose the recorded goal.
+    pub decisions: usize,
+    pub matched: usize,
+    /// The first decision that differed, if any.
+    pub first_mismatch: Option<Mismatch>,
+    /// Peer frames given to the agent.
+    pub frames_applied: usize,
+    /// Sequence numbers a peer used that are missing from the log (the
+    /// recorder missed them, or the peer died before they went out).
+    pub missing_frames: usize,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct Mismatch {
+    pub index: usize,
+    pub time_s: f64,
+    pub node: NodeId,
+    pub recorded_goal: NodeId,
+    pub replayed_goal: NodeId,
+}
+
+impl ReplayReport {
+    pub fn identical(&self) -> bool {
+        self.decisions > 0 && self.matched == self.decisions
+    }
+}
+
+/// Why a replay cannot run.
+#[derive(Debug, thiserror::Error)]
+pub enum ReplayError {
+    #[error("the log has no agent {0} (it has {1})")]
+    NoAgent(AgentId, usize),
+    #[error("agent {agent}'s recorded configuration: {source}")]
+    Config {
+        agent: AgentId,
+        #[source]
+        source: firmware_agent::config::ConfigError,
+    },
+    #[error("agent {agent}: {source}")]
+    Setup {
+        agent: AgentId,
+        #[source]
+        source: firmware_agent::agent::SetupError,
+    },
+    #[error("agent {0} made no recorded decision")]
+    NoDecisions(AgentId),
+}
+
+/// One recorded decision of the replayed agent.
+struct Recorded {
+    time_s: f64,
+    node: NodeId,
+    previous: NodeId,
+    goal: NodeId,
+    pose_seq: u32,
+    sensed_seq: u32,
+    heard: Vec<u32>,
+    gone: u32,
+}
+
+/// Replays agent `agent` of `log`.
+pub fn replay(log: &Log, agent: AgentId) -> Result<ReplayReport, ReplayError> {
+    let config = log
+        .header
+        .agents
+        .get(usize::from(agent))
+        .ok_or(ReplayError::NoAgent(agent, log.header.agents.len()))?;
+    let setup = config
+        .setup()
+        .map_err(|source| ReplayError::Config { agent, source })?;
+    let mut live = Agent::new(setup).map_err(|source| ReplayError::Setup { agent, source })?;
+
+    // Every sender's frames in sequence order (peer messages to apply, and
+    // everything it sent, to find gaps); the agent's own poses, sensings and
+    // decisions.
+    let mut peer_frames: BTreeMap<AgentId, Vec<(u32, AgentTopic, &[u8])>> = BTreeMap::new();
+    let mut sent_seqs: BTreeMap<AgentId, Vec<u32>> = BTreeMap::new();
+    let mut poses: HashMap<u32, &[u8]> = HashMap::new();
+    let mut senses: HashMap<u32, &[u8]> = HashMap::new();
+    let mut decisions = Vec::new();
+    for f in &log.frames {
+        let Ok(msg) = proto::decode(&f.bytes) else {
+            continue;
+        };
+        let seq = msg.envelope.seq;
+        match f.key {
+            Key::Agent { id, topic, .. } if id == agent => {
+                sent_seqs.entry(id).or_default().push(seq);
+                if let Body::Decision {
+                    node,
+                    previous,
+                    goal,
+                    pose_seq,
+                    sensed_seq,
+                    heard,
+                    gone,
+                } = msg.body
+                {
+                    debug_assert_eq!(topic, AgentTopic::Decision);
+                    decisions.push(Recorded {
+                        time_s: msg.envelope.time_s,
+                        node,
+                        previous,
+                        goal,
+                        pose_seq,
+                        sensed_seq,
+                        heard: heard.to_vec(),
+                        gone,
+                    });
+                }
+            }
+            Key::Agent { id, topic, .. } => {
+                sent_seqs.entry(id).or_default().push(seq);
+                peer_frames
+                    .entry(id)
+                    .or_default()
+                    .push((seq, topic, &f.bytes));
+            }
+            Key::Robot { id, topic, .. } => match topic {
+                RobotTopic::Goal => sent_seqs.entry(id).or_default().push(seq),
+                RobotTopic::Pose if id == agent => {
+                    poses.insert(seq, &f.bytes);
+                }
+                RobotTopic::Sense if id == agent => {
+                    senses.insert(seq, &f.bytes);
+                }
+                _ => {}
+            },
+            _ => {}
+        }
+    }
+    if decisions.is_empty() {
+        return Err(ReplayError::NoDecisions(agent));
+    }
+    for frames in peer_frames.values_mut() {
+        frames.sort_by_key(|f| f.0);
+    }
+    let missing_frames = sent_seqs
+        .values_mut()
+        .map(|s| {
+            s.sort_unstable();
+            s.dedup();
+            let (Some(&lo), Some(&hi)) = (s.first(), s.last()) else {
+                return 0;
+            };
+            (hi - lo + 1) as usize - s.len()
+        })
+        .sum();
+
+    let mut next: BTreeMap<AgentId, usize> = BTreeMap::new();
+    let mut frames_applied = 0;
+    let mut matched = 0;
+    let mut first_mismatch = None;
+    for (index, d) in decisions.iter().enumerate() {
+        live.set_sim_time(d.time_s);
+        for (&sender, frames) in &peer_frames {
+            let heard = d.heard.get(usize::from(sender)).copied().unwrap_or(0);
+            let i = next.entry(sender).or_default();
+            while let Some(&(seq, topic, bytes)) = frames.get(*i) {
+                if seq > heard {
+                    break;
+                }
+                live.on_peer_frame(sender, topic, bytes);
+                frames_applied += 1;
+                *i += 1;
+            }
+        }
+        for peer in 0..config.fleet_size as AgentId {
+            let bit = 1u32 << peer;
+            let now_gone = d.gone & bit != 0;
+            let was_gone = live.gone_mask() & bit != 0;
+            if now_gone && !was_gone {
+                live.on_peer_down(peer);
+            } else if !now_gone && was_gone {
+                live.on_peer_up(peer);
+            }
+        }
+        if let Some(pose) = poses.get(&d.pose_seq) {
+            live.set_pose_for_replay(pose);
+        }
+        if let Some(sense) = senses.get(&d.sensed_seq) {
+            live.on_sense_frame(sense);
+        }
+        let previous = (d.previous != d.node).then_some(d.previous);
+        let goal = live.replay_decision(d.node, previous, d.time_s);
+        while live.pop_outgoing().is_some() {}
+        if goal == d.goal {
+            matched += 1;
+        } else if first_mismatch.is_none() {
+            first_mismatch = Some(Mismatch {
+                index,
+                time_s: d.time_s,
+                node: d.node,
+                recorded_goal: d.goal,
+                replayed_goal: goal,
+            });
+        }
+    }
+    Ok(ReplayReport {
+        agent,
+        strategy: live.strategy_name().to_string(),
+        decisions: decisions.len(),
+        matched,
+        first_mismatch,
+        frames_applied,
+        missing_frames,
+    })
+}
