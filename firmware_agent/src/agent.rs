@@ -952,3 +952,191 @@ impl Perception for SensedView<'_> {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::AgentConfig;
+    use proto::MAX_IDLENESS_NODES;
+
+    fn agent(strategy: &str, delivery: f64) -> Agent {
+        let config: AgentConfig = serde_json::from_str(&format!(
+            r#"{{"fleet": 1, "agent": 0, "fleet_size": 6, "map": "cumberland",
+                "strategy": "{strategy}", "clock": "sim", "obs_radius_m": 40.0,
+                "fault_injection": {{"loss": {{"model": "bernoulli", "delivery": {delivery}}}, "seed": 1}}}}"#
+        ))
+        .unwrap();
+        Agent::new(config.setup().unwrap()).unwrap()
+    }
+
+    fn frame(sender: AgentId, seq: u32, t: f64, body: Body) -> Vec<u8> {
+        let msg = Message {
+            envelope: Envelope {
+                fleet: 1,
+                sender,
+                seq,
+                time_s: t,
+            },
+            body,
+        };
+        let mut buf = vec![0u8; MAX_ENCODED_LEN];
+        let len = proto::encode(&msg, &mut buf).unwrap().len();
+        buf.truncate(len);
+        buf
+    }
+
+    /// Drives the agent's robot by teleporting it to each goal; returns the
+    /// nodes it visited.
+    fn patrol(a: &mut Agent, cycles: u32) -> Vec<NodeId> {
+        let map = a.map.clone();
+        let mut at = 0;
+        let mut visited = Vec::new();
+        for k in 1..=cycles {
+            let t = f64::from(k) * 20.0;
+            a.on_clock_frame(&frame(MONITOR_ID, k, t, Body::Clock { time_s: t }));
+            let p = map.position(at);
+            let pose = Body::Pose {
+                x_m: p.x,
+                y_m: p.y,
+                heading_rad: 0.0,
+            };
+            if let Some(Notice::Decided { node, .. }) = a.on_pose_frame(&frame(0, k, t, pose)) {
+                visited.push(node);
+            }
+            a.tick();
+            while let Some(out) = a.pop_outgoing() {
+                if let Ok(Message {
+                    body: Body::Goal { node, .. },
+                    ..
+                }) = proto::decode(out.frame())
+                {
+                    at = node;
+                }
+            }
+        }
+        visited
+    }
+
+    #[test]
+    fn alone_and_deaf_it_still_patrols() {
+        let mut a = agent("magec", 0.0);
+        for p in 1..6 {
+            assert!(matches!(a.on_peer_down(p), Some(Notice::PeerLost { peer, .. }) if peer == p));
+        }
+        // Every peer message is lost on the way in.
+        for seq in 1..50 {
+            let body = Body::Visit {
+                node: 3,
+                time_s: 1.0,
+            };
+            a.on_peer_frame(1, AgentTopic::Visit, &frame(1, seq, 1.0, body));
+        }
+        assert_eq!(a.counters().msgs_dropped, 49);
+        assert_eq!(a.counters().msgs_in, 0);
+        let visited = patrol(&mut a, 300);
+        assert_eq!(a.counters().decisions, 300);
+        let mut distinct = visited.clone();
+        distinct.sort_unstable();
+        distinct.dedup();
+        let n = a.map.node_count();
+        assert!(
+            distinct.len() * 4 >= n * 3,
+            "alone, it visited only {} of {n} nodes",
+            distinct.len()
+        );
+    }
+
+    #[test]
+    fn peer_frames_are_checked_before_use() {
+        let mut a = agent("sebs", 1.0);
+        let visit = Body::Visit {
+            node: 3,
+            time_s: 5.0,
+        };
+        a.set_sim_time(10.0);
+        a.on_peer_frame(2, AgentTopic::Visit, &frame(2, 1, 5.0, visit.clone()));
+        assert_eq!(a.counters().msgs_in, 1);
+        assert_eq!(a.belief().last_visit(3), 5.0);
+        let mut foreign = frame(2, 2, 5.0, visit.clone());
+        foreign[0] ^= 0xff; // no longer a frame of this protocol
+        for (from, topic, bytes) in [
+            (3, AgentTopic::Visit, frame(2, 2, 5.0, visit.clone())), // sender is not the key's
+            (0, AgentTopic::Visit, frame(0, 2, 5.0, visit.clone())), // its own echo
+            (9, AgentTopic::Visit, frame(9, 2, 5.0, visit.clone())), // not in the fleet
+            (2, AgentTopic::Intent, frame(2, 2, 5.0, visit.clone())), // wrong topic
+            (2, AgentTopic::Visit, foreign),
+            (2, AgentTopic::Visit, vec![0u8; 3]),
+        ] {
+            a.on_peer_frame(from, topic, &bytes);
+        }
+        assert_eq!(a.counters().msgs_rejected, 6);
+        assert_eq!(a.counters().msgs_in, 1);
+        // Another fleet's frame.
+        let mut other = frame(2, 3, 5.0, visit);
+        let msg = proto::decode(&other).unwrap();
+        let msg = Message {
+            envelope: Envelope {
+                fleet: 2,
+                ..msg.envelope
+            },
+            ..msg
+        };
+        other = vec![0u8; MAX_ENCODED_LEN];
+        let len = proto::encode(&msg, &mut other).unwrap().len();
+        a.on_peer_frame(2, AgentTopic::Visit, &other[..len]);
+        assert_eq!(a.counters().msgs_rejected, 7);
+    }
+
+    #[test]
+    fn digests_catch_up_and_merge_by_maximum() {
+        let mut a = agent("magec", 1.0);
+        a.set_sim_time(100.0);
+        let n = a.map.node_count();
+        let digest = |t: f64| Body::BeliefDigest {
+            first: 0,
+            last_visit_s: (0..n.min(MAX_IDLENESS_NODES))
+                .map(|u| t + u as f64)
+                .collect(),
+        };
+        a.on_peer_frame(4, AgentTopic::Belief, &frame(4, 1, 90.0, digest(50.0)));
+        assert_eq!(a.belief().last_visit(7), 57.0);
+        // Older news, duplicates and a late copy change nothing.
+        a.on_peer_frame(4, AgentTopic::Belief, &frame(4, 2, 90.0, digest(10.0)));
+        a.on_peer_frame(4, AgentTopic::Belief, &frame(4, 1, 90.0, digest(50.0)));
+        assert_eq!(a.belief().last_visit(7), 57.0);
+        // A report from far in the future is held to now + the clock skew.
+        a.on_peer_frame(4, AgentTopic::Belief, &frame(4, 3, 90.0, digest(1.0e6)));
+        assert_eq!(a.belief().last_visit(0), 100.0 + CLOCK_SKEW_S);
+    }
+
+    #[test]
+    fn liveliness_marks_peers_lost_and_back_once() {
+        let mut a = agent("magec", 1.0);
+        assert_eq!(a.on_peer_up(3), None);
+        assert!(matches!(
+            a.on_peer_down(3),
+            Some(Notice::PeerLost { peer: 3, .. })
+        ));
+        assert_eq!(a.on_peer_down(3), None);
+        assert!(a.belief().peers()[3].gone);
+        assert_eq!(a.gone_mask(), 1 << 3);
+        assert!(matches!(
+            a.on_peer_up(3),
+            Some(Notice::PeerBack { peer: 3, .. })
+        ));
+        assert!(!a.belief().peers()[3].gone);
+        // Its own id and ids outside the fleet are ignored.
+        assert_eq!(a.on_peer_down(0), None);
+        assert_eq!(a.on_peer_down(40), None);
+        assert_eq!(a.gone_mask(), 0);
+    }
+
+    #[test]
+    fn the_same_inputs_give_the_same_decisions() {
+        let run = || {
+            let mut a = agent("magec", 0.5);
+            patrol(&mut a, 60)
+        };
+        assert_eq!(run(), run());
+    }
+}

@@ -508,25 +508,30 @@ impl Link {
             );
         }
 
-        let publisher = |key: Key, reliability: Reliability, express: bool| {
+        // Not `express`: an express message takes a batch of its own, Zenoh
+        // queues two batches per priority, and a publisher that finds no free
+        // batch within `wait_before_drop` (1 ms) drops. On a loaded machine
+        // (measured: two busy loops on two cores) express lost 1-13 % of
+        // 2000 reliable frames, batching none. Batching only holds messages
+        // back under back-pressure, so on a quiet link latency is the same.
+        let publisher = |key: Key, reliability: Reliability| {
             let text = key.to_key_string();
             session
                 .declare_publisher(owned_key(&text)?)
                 .congestion_control(CongestionControl::Drop)
                 .reliability(reliability)
-                .express(express)
                 .wait()
                 .map_err(|e| zenoh_error("publisher on", &text, e))
         };
         let mut agent_publishers = Vec::with_capacity(AgentTopic::ALL.len());
         for topic in AgentTopic::ALL {
             debug_assert_eq!(topic_index(topic), agent_publishers.len());
+            // State is sent about once a second and the next one supersedes
+            // a lost one; visits, intents, digests and coordination are not.
             let reliability = match topic {
                 AgentTopic::State => Reliability::BestEffort,
                 _ => Reliability::Reliable,
             };
-            // Express (no batching): agents send little, and a peer's intent
-            // is worth most the moment it is sent.
             agent_publishers.push(publisher(
                 Key::Agent {
                     fleet,
@@ -534,7 +539,6 @@ impl Link {
                     topic,
                 },
                 reliability,
-                true,
             )?);
         }
         let goal = publisher(
@@ -544,13 +548,8 @@ impl Link {
                 topic: RobotTopic::Goal,
             },
             Reliability::Reliable,
-            true,
         )?;
-        let telemetry = publisher(
-            Key::Telemetry { fleet, id: me },
-            Reliability::BestEffort,
-            false,
-        )?;
+        let telemetry = publisher(Key::Telemetry { fleet, id: me }, Reliability::BestEffort)?;
 
         // Last: once peers see us alive, everything we serve is declared.
         let alive_me = Key::Alive { fleet, id: me }.to_key_string();

@@ -226,3 +226,195 @@ fn observing_allocates_nothing() {
         "Observer::observe allocated {total} times in 100 decisions"
     );
 }
+
+/// The agent's whole decision path, frames in to frames out
+/// (`Agent::on_*_frame`, `tick`, `pop_outgoing`): peer messages decoded and
+/// merged, the robot's pose and sensing, the decision, the goal, intent and
+/// decision record encoded. With a classic strategy nothing in it
+/// allocates; with MAGEC exactly what tract's run allocates per decision.
+#[test]
+fn the_agent_decision_path_allocates_only_inside_tract() {
+    let (sebs, _) = agent_path("sebs");
+    assert_eq!(sebs, 0, "sebs: our decision path allocated");
+    let (allocs, decisions) = agent_path("magec");
+    let per_decision = allocs as f64 / decisions as f64;
+    // tract's own count per run of the same actor, measured directly.
+    let (lo, hi) = tract_allocations("magec-lean-int8.onnx");
+    println!(
+        "agent decision path: sebs 0 allocations; magec {per_decision:.1} per decision \
+         ({decisions} decisions), tract alone {lo}..={hi} per run"
+    );
+    assert!(
+        allocs >= lo * decisions && allocs <= hi * decisions,
+        "magec's path allocated {allocs} times in {decisions} decisions; tract alone {lo}..={hi} per run"
+    );
+}
+
+/// tract's allocations per `Policy::decide` (min, max) over varied
+/// observations.
+fn tract_allocations(file: &str) -> (usize, usize) {
+    let map = shipped("cumberland").unwrap();
+    let capacity = Capacity::for_map(&map, AGENTS);
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../models")
+        .join(file);
+    let mut policy = Policy::new(
+        Arc::new(Model::load(&path, capacity).unwrap()),
+        Selection::Greedy,
+    )
+    .unwrap();
+    let mut obs = Observation::new(ObservationLimits {
+        max_map_nodes: map.node_count(),
+        max_agents: AGENTS,
+    });
+    let mut world = World::new(map, 5);
+    let mut counts = Vec::new();
+    for k in 0..40 {
+        world.step();
+        world.build(&mut obs);
+        let (_, t) = counted(|| policy.decide(&obs).unwrap());
+        if k >= 3 {
+            counts.push(t.allocs);
+        }
+    }
+    (*counts.iter().min().unwrap(), *counts.iter().max().unwrap())
+}
+
+/// Runs agent 0 of a six-robot fleet through 60 counted decisions; returns
+/// (allocations, decisions) of the counted part.
+fn agent_path(strategy: &str) -> (usize, usize) {
+    use firmware_agent::agent::Agent;
+    use firmware_agent::config::AgentConfig;
+    use proto::keys::{AgentTopic, Key, RobotTopic};
+    use proto::{Body, Envelope, MAX_ENCODED_LEN, Message, SeenNode, SeenPeer};
+
+    let config: AgentConfig = serde_json::from_str(&format!(
+        r#"{{"fleet": 1, "agent": 0, "fleet_size": {AGENTS}, "map": "cumberland",
+            "strategy": "{strategy}", "origins": [0, 5, 10, 15, 20, 25], "clock": "sim",
+            "obs_radius_m": 40.0,
+            "fault_injection": {{"loss": {{"model": "bernoulli", "delivery": 0.5}}, "seed": 3}}}}"#
+    ))
+    .unwrap();
+    let mut agent = Agent::new(config.setup().unwrap()).unwrap();
+    let map = config.load_map().unwrap();
+    let encode = |sender: u16, seq: u32, t: f64, body: Body| -> Vec<u8> {
+        let msg = Message {
+            envelope: Envelope {
+                fleet: 1,
+                sender,
+                seq,
+                time_s: t,
+            },
+            body,
+        };
+        let mut buf = vec![0u8; MAX_ENCODED_LEN];
+        let len = proto::encode(&msg, &mut buf).unwrap().len();
+        buf.truncate(len);
+        buf
+    };
+    let (mut allocs, mut decisions) = (0, 0);
+    let mut at = 0u16;
+    let mut seq = 0u32;
+    for cycle in 0..80u32 {
+        let t = f64::from(cycle) * 10.0;
+        seq += 1;
+        let target = map.position(at);
+        // Everything the agent will read this cycle, made before counting.
+        let clock = encode(proto::MONITOR_ID, seq, t, Body::Clock { time_s: t });
+        let peers: Vec<(u16, AgentTopic, Vec<u8>)> = (1..AGENTS as u16)
+            .map(|p| {
+                let node = (at + 3 * p) % map.node_count() as u16;
+                let next = map.neighbours(node)[0];
+                let body = Body::Intent {
+                    node,
+                    next,
+                    time_s: t - 1.0,
+                };
+                (p, AgentTopic::Intent, encode(p, seq, t, body))
+            })
+            .chain([(
+                2,
+                AgentTopic::Belief,
+                encode(
+                    2,
+                    seq + 1000,
+                    t,
+                    Body::BeliefDigest {
+                        first: 0,
+                        last_visit_s: (0..map.node_count()).map(|u| t - u as f64).collect(),
+                    },
+                ),
+            )])
+            .collect();
+        let sense = encode(
+            0,
+            seq,
+            t,
+            Body::Sensed {
+                nodes: map
+                    .neighbours(at)
+                    .iter()
+                    .map(|&u| SeenNode {
+                        node: u,
+                        last_visit_s: t - 3.0,
+                    })
+                    .collect(),
+                peers: [SeenPeer {
+                    agent: 3,
+                    from: at,
+                    to: at,
+                    x_m: target.x,
+                    y_m: target.y,
+                }]
+                .into_iter()
+                .collect(),
+            },
+        );
+        let pose = encode(
+            0,
+            seq,
+            t,
+            Body::Pose {
+                x_m: target.x,
+                y_m: target.y,
+                heading_rad: 0.0,
+            },
+        );
+        let before = agent.counters().decisions;
+        let mut goal = None;
+        let ((), tally) = counted(|| {
+            agent.on_clock_frame(&clock);
+            for (p, topic, frame) in &peers {
+                agent.on_peer_frame(*p, *topic, frame);
+            }
+            agent.on_sense_frame(&sense);
+            agent.on_pose_frame(&pose);
+            agent.tick();
+            while let Some(out) = agent.pop_outgoing() {
+                if let Key::Robot {
+                    topic: RobotTopic::Goal,
+                    ..
+                } = out.key
+                    && let Ok(Message {
+                        body: Body::Goal { node, .. },
+                        ..
+                    }) = proto::decode(out.frame())
+                {
+                    goal = Some(node);
+                }
+            }
+        });
+        let decided = (agent.counters().decisions - before) as usize;
+        // Start-up and warm-up (the strategies' queues find their size).
+        if cycle >= 20 {
+            allocs += tally.allocs;
+            decisions += decided;
+        }
+        if let Some(g) = goal {
+            at = g;
+        }
+    }
+    assert!(decisions >= 50, "{strategy}: only {decisions} decisions");
+    assert_eq!(agent.counters().msgs_rejected, 0);
+    (allocs, decisions)
+}

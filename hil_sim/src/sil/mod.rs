@@ -128,7 +128,8 @@ pub struct AgentReport {
     pub peak_rss_bytes: Option<u64>,
     /// Its last telemetry document (message counters, peers alive).
     pub telemetry: Option<serde_json::Value>,
-    /// Peers it logged as lost.
+    /// Peers it logged as lost while the simulation ran (not those it saw
+    /// leave in the orderly shutdown at the end).
     pub peers_lost: Vec<AgentId>,
     /// Log lines that were errors or not JSON (a panic message would be one).
     pub log_errors: Vec<String>,
@@ -594,7 +595,7 @@ pub fn run(cfg: &SilConfig) -> Result<SilOutput, SilError> {
         let mut peers_lost: Vec<AgentId> = log
             .liveness
             .iter()
-            .filter(|e| e.lost)
+            .filter(|e| e.lost && e.fleet_time_s < sim_s)
             .map(|e| e.peer)
             .collect();
         peers_lost.sort_unstable();
