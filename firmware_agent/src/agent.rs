@@ -366,7 +366,7 @@ impl Agent {
         let known = match &msg.body {
             // Where a peer is goes to telemetry and tools; the policy
             // places peers from their intents, as in training.
-            Body::State { .. } | Body::Decision { .. } => true,
+            Body::State { .. } => true,
             Body::BeliefDigest {
                 first,
                 last_visit_s,
@@ -644,7 +644,10 @@ impl Agent {
             gone: self.gone,
         };
         self.send(
-            Key::agent(self.fleet, self.id, AgentTopic::Decision),
+            Key::Decision {
+                fleet: self.fleet,
+                id: self.id,
+            },
             record,
             now,
         );

@@ -341,11 +341,22 @@ pub struct Link {
     agent_publishers: Vec<Publisher<'static>>,
     goal: Publisher<'static>,
     telemetry: Publisher<'static>,
+    decision: Publisher<'static>,
     /// Held so they stay declared (dropping one undeclares it).
     _subscribers: Vec<Subscriber<()>>,
     token: Option<LivelinessToken>,
     session: zenoh::Session,
     closed: bool,
+}
+
+/// What [`Link::open`] declares on the session.
+struct Declared {
+    agent_publishers: Vec<Publisher<'static>>,
+    goal: Publisher<'static>,
+    telemetry: Publisher<'static>,
+    decision: Publisher<'static>,
+    subscribers: Vec<Subscriber<()>>,
+    token: LivelinessToken,
 }
 
 fn topic_index(topic: AgentTopic) -> usize {
@@ -355,7 +366,6 @@ fn topic_index(topic: AgentTopic) -> usize {
         AgentTopic::Intent => 2,
         AgentTopic::Belief => 3,
         AgentTopic::Coord => 4,
-        AgentTopic::Decision => 5,
     }
 }
 
@@ -419,13 +429,14 @@ impl Link {
         // From here on, a failure must close the session again.
         let declared = Self::declare(&session, &shared, fleet, me);
         match declared {
-            Ok((agent_publishers, goal, telemetry, subscribers, token)) => Ok(Link {
+            Ok(d) => Ok(Link {
                 shared,
-                agent_publishers,
-                goal,
-                telemetry,
-                _subscribers: subscribers,
-                token: Some(token),
+                agent_publishers: d.agent_publishers,
+                goal: d.goal,
+                telemetry: d.telemetry,
+                decision: d.decision,
+                _subscribers: d.subscribers,
+                token: Some(d.token),
                 session,
                 closed: false,
             }),
@@ -436,22 +447,12 @@ impl Link {
         }
     }
 
-    #[allow(clippy::type_complexity)]
     fn declare(
         session: &zenoh::Session,
         shared: &Arc<Shared>,
         fleet: FleetId,
         me: AgentId,
-    ) -> Result<
-        (
-            Vec<Publisher<'static>>,
-            Publisher<'static>,
-            Publisher<'static>,
-            Vec<Subscriber<()>>,
-            LivelinessToken,
-        ),
-        LinkError,
-    > {
+    ) -> Result<Declared, LinkError> {
         let mut subscribers = Vec::with_capacity(5);
 
         // Liveliness first, so the history query sees peers already up.
@@ -550,6 +551,7 @@ impl Link {
             Reliability::Reliable,
         )?;
         let telemetry = publisher(Key::Telemetry { fleet, id: me }, Reliability::BestEffort)?;
+        let decision = publisher(Key::Decision { fleet, id: me }, Reliability::Reliable)?;
 
         // Last: once peers see us alive, everything we serve is declared.
         let alive_me = Key::Alive { fleet, id: me }.to_key_string();
@@ -559,7 +561,14 @@ impl Link {
             .wait()
             .map_err(|e| zenoh_error("liveliness token", &alive_me, e))?;
 
-        Ok((agent_publishers, goal, telemetry, subscribers, token))
+        Ok(Declared {
+            agent_publishers,
+            goal,
+            telemetry,
+            decision,
+            subscribers,
+            token,
+        })
     }
 
     /// Next inbound frame, peer up/down events first, then the robot and
@@ -594,6 +603,7 @@ impl Link {
                 topic: RobotTopic::Goal,
             } if f == fleet && id == me => (&self.goal, true),
             Key::Telemetry { fleet: f, id } if f == fleet && id == me => (&self.telemetry, false),
+            Key::Decision { fleet: f, id } if f == fleet && id == me => (&self.decision, true),
             _ => {
                 return Err(LinkError::NotOwnKey(
                     key.to_key_string().as_str().to_owned(),

@@ -8,13 +8,16 @@
 //! | `agent/<id>/intent` | [`Body::Intent`] | agent |
 //! | `agent/<id>/belief` | [`Body::BeliefDigest`] | agent |
 //! | `agent/<id>/coord` | the strategies' other messages (idleness vectors, auctions, notices) | agent |
-//! | `agent/<id>/decision` | [`Body::Decision`] (audit record for replay) | agent |
 //! | `alive/<id>` | Zenoh liveliness token (no payload) | agent |
 //! | `robot/<id>/pose` | [`Body::Pose`] | robot base |
 //! | `robot/<id>/sense` | [`Body::Sensed`] | robot sensors |
 //! | `robot/<id>/goal` | [`Body::Goal`] | agent |
 //! | `clock` | [`Body::Clock`] | simulator |
 //! | `telemetry/<id>` | JSON for people and tools | agent |
+//! | `decision/<id>` | [`Body::Decision`], the audit record a replay uses | agent |
+//!
+//! Decision records sit outside `agent/**` so that peers, which subscribe
+//! to every agent's messages, never receive them: they are for recorders.
 //!
 //! Keys are written into fixed-size strings ([`KeyString`]) so that a
 //! microcontroller peer needs no allocator either.
@@ -26,8 +29,8 @@ use crate::{AgentId, Body, FleetId};
 /// First chunk of every key.
 pub const ROOT: &str = "magec";
 
-/// Room for any key of this module (the longest, an agent's `decision` key,
-/// is 40 bytes with the largest fleet and agent ids).
+/// Room for any key of this module (the longest, an agent's `state`,
+/// `visit` or `intent` key... at most 40 bytes with the largest ids).
 pub const KEY_MAX_LEN: usize = 48;
 
 /// A key expression in a fixed buffer.
@@ -41,17 +44,15 @@ pub enum AgentTopic {
     Intent,
     Belief,
     Coord,
-    Decision,
 }
 
 impl AgentTopic {
-    pub const ALL: [AgentTopic; 6] = [
+    pub const ALL: [AgentTopic; 5] = [
         AgentTopic::State,
         AgentTopic::Visit,
         AgentTopic::Intent,
         AgentTopic::Belief,
         AgentTopic::Coord,
-        AgentTopic::Decision,
     ];
 
     pub fn name(self) -> &'static str {
@@ -61,24 +62,27 @@ impl AgentTopic {
             AgentTopic::Intent => "intent",
             AgentTopic::Belief => "belief",
             AgentTopic::Coord => "coord",
-            AgentTopic::Decision => "decision",
         }
     }
 
     /// The topic a body travels on when an agent sends it to its peers;
-    /// `None` for the robot interface's bodies, which never go to peers.
+    /// `None` for the robot interface's bodies and decision records, which
+    /// never go to peers.
     pub fn of(body: &Body) -> Option<AgentTopic> {
         Some(match body {
             Body::State { .. } => AgentTopic::State,
             Body::Visit { .. } => AgentTopic::Visit,
             Body::Intent { .. } => AgentTopic::Intent,
             Body::BeliefDigest { .. } => AgentTopic::Belief,
-            Body::Decision { .. } => AgentTopic::Decision,
             Body::Idleness { .. }
             | Body::TaskRequest { .. }
             | Body::Bid { .. }
             | Body::AttritionNotice { .. } => AgentTopic::Coord,
-            Body::Pose { .. } | Body::Goal { .. } | Body::Clock { .. } | Body::Sensed { .. } => {
+            Body::Pose { .. }
+            | Body::Goal { .. }
+            | Body::Clock { .. }
+            | Body::Sensed { .. }
+            | Body::Decision { .. } => {
                 return None;
             }
         })
@@ -127,6 +131,10 @@ pub enum Key {
         fleet: FleetId,
         id: AgentId,
     },
+    Decision {
+        fleet: FleetId,
+        id: AgentId,
+    },
 }
 
 /// Every key of a family, for a subscriber.
@@ -162,6 +170,7 @@ impl Key {
             }
             Key::Clock { fleet } => write!(s, "{ROOT}/{fleet}/clock"),
             Key::Telemetry { fleet, id } => write!(s, "{ROOT}/{fleet}/telemetry/{id}"),
+            Key::Decision { fleet, id } => write!(s, "{ROOT}/{fleet}/decision/{id}"),
         };
         s
     }
@@ -182,6 +191,10 @@ impl Key {
                 id: number(parts.next()?)?,
             },
             "telemetry" => Key::Telemetry {
+                fleet,
+                id: number(parts.next()?)?,
+            },
+            "decision" => Key::Decision {
                 fleet,
                 id: number(parts.next()?)?,
             },
@@ -249,6 +262,7 @@ mod tests {
                 Key::Alive { fleet, id },
                 Key::Clock { fleet },
                 Key::Telemetry { fleet, id },
+                Key::Decision { fleet, id },
             ])
     }
 
@@ -264,11 +278,11 @@ mod tests {
         let longest = Key::Agent {
             fleet: FleetId::MAX,
             id: AgentId::MAX,
-            topic: AgentTopic::Decision,
+            topic: AgentTopic::Intent,
         };
         assert_eq!(
             longest.to_key_string(),
-            "magec/4294967295/agent/65535/decision"
+            "magec/4294967295/agent/65535/intent"
         );
     }
 

@@ -33,7 +33,7 @@ use firmware_agent::link::{LinkSettings, zenoh_config};
 use firmware_agent::loss::LossModel;
 use firmware_agent::map::Map;
 use nalgebra::Point2;
-use proto::keys::{AgentTopic, Key, RobotTopic, Wildcard};
+use proto::keys::{Key, RobotTopic, Wildcard};
 use proto::{
     AgentId, Body, Envelope, FleetId, MAX_ENCODED_LEN, MAX_FLEET, MONITOR_ID, Message, NodeId,
     SeenNode, SeenPeer,
@@ -720,15 +720,12 @@ fn on_frame(sh: &Shared, tx: &mpsc::Sender<Record>, sample: &zenoh::sample::Samp
     };
     counts.total += 1;
     match key {
-        Some(Key::Agent { topic, .. }) => {
-            if topic == AgentTopic::Decision {
-                counts.decisions += 1;
-            } else {
-                counts.peer_messages += 1;
-                let live = sh.live.load(Ordering::Relaxed);
-                sh.copies
-                    .fetch_add(live.saturating_sub(1), Ordering::Relaxed);
-            }
+        Some(Key::Decision { .. }) => counts.decisions += 1,
+        Some(Key::Agent { .. }) => {
+            counts.peer_messages += 1;
+            let live = sh.live.load(Ordering::Relaxed);
+            sh.copies
+                .fetch_add(live.saturating_sub(1), Ordering::Relaxed);
             if let Some(ts) = sample.timestamp() {
                 let sent = ts.get_time().as_nanos();
                 if let Ok(mut l) = sh.latencies_ns.lock() {

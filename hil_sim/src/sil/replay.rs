@@ -115,7 +115,8 @@ pub fn replay(log: &Log, agent: AgentId) -> Result<ReplayReport, ReplayError> {
         };
         let seq = msg.envelope.seq;
         match f.key {
-            Key::Agent { id, topic, .. } if id == agent => {
+            Key::Agent { id, .. } if id == agent => sent_seqs.entry(id).or_default().push(seq),
+            Key::Decision { id, .. } if id == agent => {
                 sent_seqs.entry(id).or_default().push(seq);
                 if let Body::Decision {
                     node,
@@ -127,7 +128,6 @@ pub fn replay(log: &Log, agent: AgentId) -> Result<ReplayReport, ReplayError> {
                     gone,
                 } = msg.body
                 {
-                    debug_assert_eq!(topic, AgentTopic::Decision);
                     decisions.push(Recorded {
                         time_s: msg.envelope.time_s,
                         node,
@@ -147,6 +147,7 @@ pub fn replay(log: &Log, agent: AgentId) -> Result<ReplayReport, ReplayError> {
                     .or_default()
                     .push((seq, topic, &f.bytes));
             }
+            Key::Decision { id, .. } => sent_seqs.entry(id).or_default().push(seq),
             Key::Robot { id, topic, .. } => match topic {
                 RobotTopic::Goal => sent_seqs.entry(id).or_default().push(seq),
                 RobotTopic::Pose if id == agent => {
