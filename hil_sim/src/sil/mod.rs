@@ -220,10 +220,13 @@ fn io(what: impl Into<String>) -> impl FnOnce(std::io::Error) -> SilError {
     move |source| SilError::Io { what, source }
 }
 
+/// A robot's latest goal: the node and where it is.
+type Goal = (NodeId, Point2<f32>);
+
 /// State shared with Zenoh's callbacks.
 struct Shared {
     sim_bits: AtomicU64,
-    goals: Mutex<Vec<Option<(NodeId, Point2<f32>)>>>,
+    goals: Mutex<Vec<Option<Goal>>>,
     telemetry: Mutex<Vec<Option<serde_json::Value>>>,
     alive_tokens: Mutex<Vec<bool>>,
     latencies_ns: Mutex<Vec<u64>>,
@@ -777,7 +780,7 @@ fn nearest_within(map: &Map, p: Point2<f32>, radius: f32) -> Option<NodeId> {
 fn sensing(
     map: &Map,
     robots: &[Robot],
-    goals: &[Option<(NodeId, Point2<f32>)>],
+    goals: &[Option<Goal>],
     truth: &IdlenessTracker,
     me: usize,
     radius: f64,

@@ -77,6 +77,9 @@ pub enum ReplayError {
     NoDecisions(AgentId),
 }
 
+/// A peer's logged frame: sequence number, topic, bytes.
+type PeerFrame<'a> = (u32, AgentTopic, &'a [u8]);
+
 /// One recorded decision of the replayed agent.
 struct Recorded {
     time_s: f64,
@@ -104,7 +107,7 @@ pub fn replay(log: &Log, agent: AgentId) -> Result<ReplayReport, ReplayError> {
     // Every sender's frames in sequence order (peer messages to apply, and
     // everything it sent, to find gaps); the agent's own poses, sensings and
     // decisions.
-    let mut peer_frames: BTreeMap<AgentId, Vec<(u32, AgentTopic, &[u8])>> = BTreeMap::new();
+    let mut peer_frames: BTreeMap<AgentId, Vec<PeerFrame>> = BTreeMap::new();
     let mut sent_seqs: BTreeMap<AgentId, Vec<u32>> = BTreeMap::new();
     let mut poses: HashMap<u32, &[u8]> = HashMap::new();
     let mut senses: HashMap<u32, &[u8]> = HashMap::new();
