@@ -988,16 +988,31 @@ mod tests {
         buf
     }
 
-    /// Drives the agent's robot by teleporting it to each goal; returns the
-    /// nodes it visited.
+    /// Drives the agent's robot by teleporting it to each goal, with its
+    /// sensors reporting the nodes within 40 m and when this robot (the only
+    /// one) last stood on them; returns the nodes it visited.
     fn patrol(a: &mut Agent, cycles: u32) -> Vec<NodeId> {
         let map = a.map.clone();
         let mut at = 0;
+        let mut truth = vec![0.0; map.node_count()];
         let mut visited = Vec::new();
         for k in 1..=cycles {
             let t = f64::from(k) * 20.0;
             a.on_clock_frame(&frame(MONITOR_ID, k, t, Body::Clock { time_s: t }));
+            truth[usize::from(at)] = t;
             let p = map.position(at);
+            let nodes = (0..map.node_count())
+                .filter(|&u| nalgebra::distance(&map.position(u as NodeId), &p) <= 40.0)
+                .map(|u| SeenNode {
+                    node: u as NodeId,
+                    last_visit_s: truth[u],
+                })
+                .collect();
+            let sensed = Body::Sensed {
+                nodes,
+                peers: heapless::Vec::new(),
+            };
+            a.on_sense_frame(&frame(0, k, t, sensed));
             let pose = Body::Pose {
                 x_m: p.x,
                 y_m: p.y,

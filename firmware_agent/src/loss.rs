@@ -82,6 +82,49 @@ impl LossModel {
         }
     }
 
+    /// One message over a link whose Gilbert–Elliott state is `bad` (the
+    /// Bernoulli model has none): steps the state, then decides delivery.
+    /// `draw` gives uniform numbers in [0, 1): one for Bernoulli, two for
+    /// Gilbert–Elliott (the flip, then the delivery), so every caller draws
+    /// alike.
+    pub fn transmit(&self, bad: &mut bool, mut draw: impl FnMut() -> f64) -> bool {
+        match *self {
+            LossModel::Bernoulli { delivery } => draw() < delivery,
+            LossModel::GilbertElliott { .. } => {
+                self.step(bad, draw());
+                self.delivers_in(*bad, draw())
+            }
+        }
+    }
+
+    /// Flips a Gilbert–Elliott state when the uniform `flip` falls under the
+    /// transition probability out of it.
+    fn step(&self, bad: &mut bool, flip: f64) {
+        if let LossModel::GilbertElliott {
+            p_good_to_bad,
+            p_bad_to_good,
+            ..
+        } = *self
+        {
+            let p = if *bad { p_bad_to_good } else { p_good_to_bad };
+            if flip < p {
+                *bad = !*bad;
+            }
+        }
+    }
+
+    /// Whether a message is delivered in state `bad`, for the uniform `u`.
+    fn delivers_in(&self, bad: bool, u: f64) -> bool {
+        match *self {
+            LossModel::Bernoulli { delivery } => u < delivery,
+            LossModel::GilbertElliott {
+                delivery_good,
+                delivery_bad,
+                ..
+            } => u < if bad { delivery_bad } else { delivery_good },
+        }
+    }
+
     /// Long-run fraction of messages delivered.
     pub fn mean_delivery(&self) -> f64 {
         match *self {
@@ -148,32 +191,31 @@ impl ReceiveLoss {
     /// Whether message `seq` from `sender` is delivered. A sender outside
     /// the fleet is always delivered (the caller rejects it anyway).
     pub fn delivers(&mut self, sender: AgentId, seq: u32) -> bool {
-        let draw = |salt: u64, k: u32| uniform(self.seed, self.receiver, sender, k, salt);
-        match self.model {
-            LossModel::Bernoulli { delivery } => draw(0, seq) < delivery,
-            LossModel::GilbertElliott {
-                p_good_to_bad,
-                p_bad_to_good,
-                delivery_good,
-                delivery_bad,
-            } => {
-                let Some((bad, stepped)) = self.links.get_mut(sender as usize) else {
-                    return true;
-                };
-                // Step the chain once per sequence number up to `seq`; an
-                // older or repeated number is judged in the current state.
-                let from = (*stepped).max(seq.saturating_sub(MAX_CATCH_UP));
-                for k in from.saturating_add(1)..=seq {
-                    let flip = if *bad { p_bad_to_good } else { p_good_to_bad };
-                    if uniform(self.seed, self.receiver, sender, k, 1) < flip {
-                        *bad = !*bad;
-                    }
-                }
-                *stepped = (*stepped).max(seq);
-                let p = if *bad { delivery_bad } else { delivery_good };
-                draw(2, seq) < p
-            }
+        let (seed, receiver) = (self.seed, self.receiver);
+        let draw = |k: u32, salt: u64| uniform(seed, receiver, sender, k, salt);
+        if let LossModel::Bernoulli { .. } = self.model {
+            return self.model.transmit(&mut false, || draw(seq, 0));
         }
+        let Some((bad, stepped)) = self.links.get_mut(sender as usize) else {
+            return true;
+        };
+        if seq <= *stepped {
+            // An older or repeated number is judged in the current state.
+            return self.model.delivers_in(*bad, draw(seq, 2));
+        }
+        // Step the chain once per sequence number skipped (lost before the
+        // filter, or never sent), then transmit this one.
+        let from = (*stepped).max(seq.saturating_sub(MAX_CATCH_UP));
+        for k in from.saturating_add(1)..seq {
+            self.model.step(bad, draw(k, 1));
+        }
+        *stepped = seq;
+        // Salt 1 for the flip, 2 for the delivery, as in the catch-up above.
+        let mut salt = 0;
+        self.model.transmit(bad, || {
+            salt += 1;
+            draw(seq, salt)
+        })
     }
 }
 

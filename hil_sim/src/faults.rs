@@ -33,23 +33,8 @@ impl Links {
 
     /// Whether one message from `from` reaches `to`.
     pub fn delivers(&mut self, from: usize, to: usize, rng: &mut ChaCha8Rng) -> bool {
-        match self.model {
-            LossModel::Bernoulli { delivery } => rng.random::<f64>() < delivery,
-            LossModel::GilbertElliott {
-                p_good_to_bad,
-                p_bad_to_good,
-                delivery_good,
-                delivery_bad,
-            } => {
-                let state = &mut self.bad[from * self.n + to];
-                let flip = if *state { p_bad_to_good } else { p_good_to_bad };
-                if rng.random::<f64>() < flip {
-                    *state = !*state;
-                }
-                let p = if *state { delivery_bad } else { delivery_good };
-                rng.random::<f64>() < p
-            }
-        }
+        let state = &mut self.bad[from * self.n + to];
+        self.model.transmit(state, || rng.random::<f64>())
     }
 }
 
