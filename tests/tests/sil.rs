@@ -153,6 +153,19 @@ fn six_magec_agents_over_zenoh_survive_sigkill_attrition() {
     eprintln!("avg_idleness_s: sil {a:.2} s, fast world {b:.2} s");
     assert!((a - b).abs() <= 0.25 * b, "sil {a} vs fast world {b}");
 
+    // Every agent's liveliness token went away: at once for the killed ones,
+    // withdrawn on SIGTERM by the others.
+    let log = std::fs::read_to_string(dir.join("run/run.log")).unwrap();
+    let mut gone: Vec<u64> = log
+        .lines()
+        .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+        .filter(|r| r["kind"] == "event" && r["event"] == "token_down")
+        .filter_map(|r| r["agent"].as_u64())
+        .collect();
+    gone.sort_unstable();
+    gone.dedup();
+    assert_eq!(gone, vec![0, 1, 2, 3, 4, 5]);
+
     // The recorded run replays to the same decisions, agent by agent.
     let replay = run_json(
         Command::new(bin.join("hil-sim"))
