@@ -372,9 +372,18 @@ impl Agent {
                 last_visit_s,
             } => self.merge_digest(*first, last_visit_s, now),
             body => {
-                let before = self.belief_stamp();
+                // Only a visit or an intent changes last-visit times, and
+                // only of the node it reports.
+                let reported = match body {
+                    Body::Visit { node, .. } | Body::Intent { node, .. }
+                        if usize::from(*node) < self.belief.len() =>
+                    {
+                        Some((*node, self.belief.last_visit(*node)))
+                    }
+                    _ => None,
+                };
                 let fits = self.belief.apply(body, now) && self.belief.note_peer(from, body, now);
-                if self.belief_stamp() != before {
+                if reported.is_some_and(|(u, before)| self.belief.last_visit(u) != before) {
                     self.belief_changed_at = now;
                 }
                 let ctx = MessageContext {
@@ -833,14 +842,6 @@ impl Agent {
             self.belief_changed_at = now;
         }
         fits
-    }
-
-    /// The sum of the believed last visits: since a merge only ever raises
-    /// them, it changes exactly when a message changed the belief.
-    fn belief_stamp(&self) -> f64 {
-        (0..self.belief.len())
-            .map(|u| self.belief.last_visit(u as NodeId))
-            .sum()
     }
 
     fn own_robot_frame(&mut self, frame: &[u8]) -> Option<Message> {
