@@ -236,18 +236,23 @@ impl Scenario {
         starts
     }
 
+    /// How messages get lost: Bernoulli at `comms`, or bursty with `burst`.
+    pub fn loss_model(&self) -> LossModel {
+        match self.burst {
+            Some(b) => LossModel::bursty(self.comms, b),
+            None => LossModel::Bernoulli {
+                delivery: self.comms,
+            },
+        }
+    }
+
     /// The world configuration of this scenario.
     pub fn world_config(&self, record_series: bool) -> WorldConfig {
         WorldConfig {
             speed_mps: self.speed_mps,
             speed_noise: self.speed_noise,
             obs_radius_m: self.obs_radius_m,
-            loss: match self.burst {
-                Some(b) => LossModel::bursty(self.comms, b),
-                None => LossModel::Bernoulli {
-                    delivery: self.comms,
-                },
-            },
+            loss: self.loss_model(),
             attrition_s: self.attrition_s.clone(),
             victim: Victim::LowestId,
             seed: self.seed,

@@ -30,7 +30,6 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 use firmware_agent::agent::ClockSource;
 use firmware_agent::config::{AgentConfig, FaultInjection};
 use firmware_agent::link::{LinkSettings, zenoh_config};
-use firmware_agent::loss::LossModel;
 use firmware_agent::map::Map;
 use nalgebra::Point2;
 use proto::keys::{Key, RobotTopic, Wildcard};
@@ -664,10 +663,7 @@ pub fn run(cfg: &SilConfig) -> Result<SilOutput, SilError> {
 /// message loss injected at reception with a per-run seed.
 fn agent_configs(cfg: &SilConfig, origins: &[NodeId]) -> Vec<AgentConfig> {
     let sc = &cfg.scenario;
-    let loss = match sc.burst {
-        Some(b) => LossModel::bursty(sc.comms, b),
-        None => LossModel::Bernoulli { delivery: sc.comms },
-    };
+    let loss = sc.loss_model();
     let port = |i: usize| cfg.base_port as usize + 1 + i;
     (0..sc.agents)
         .map(|i| {
