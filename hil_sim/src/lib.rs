@@ -8,10 +8,18 @@
 //! - [`sil`]: the software-in-the-loop harness (agent processes over Zenoh),
 //!   its run log and replay;
 //! - [`procstat`]: CPU and memory of the agent processes;
+//! - [`experiment`]: experiment suites (TOML), run in parallel, with tables,
+//!   plots and a report;
+//! - [`bounds`]: the ideal cyclic figure and the lower bound for a map and
+//!   fleet size;
+//! - [`font`]: the font charts are drawn with;
 //! - [`cli`]: the scenario flags and run reports both command lines share.
 
+pub mod bounds;
 pub mod cli;
+pub mod experiment;
 pub mod faults;
+pub mod font;
 pub mod kinematics;
 pub mod metrics;
 pub mod procstat;

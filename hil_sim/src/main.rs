@@ -11,9 +11,11 @@ use std::path::PathBuf;
 use hil_sim::cli::{
     ReportArgs, ScenarioArgs, parse_strategy, print_summary, report, summary_json, write_outputs,
 };
+use hil_sim::experiment::{self, Suite};
 use hil_sim::scenario::Scenario;
 use hil_sim::sil::record::read_log;
 use hil_sim::sil::{self, Freeze, SilConfig, SilOutput};
+use std::io::IsTerminal;
 
 #[derive(Parser)]
 #[command(
@@ -34,6 +36,8 @@ enum Command {
     Sil(SilArgs),
     /// Replay a recorded SIL run through one agent's decision logic and check it decides the same.
     Replay(ReplayArgs),
+    /// Run an experiment suite (many scenarios × strategies × seeds in parallel) and write tables, plots and a report.
+    Experiment(ExperimentArgs),
     /// List the shipped maps with their size and cyclic tour length.
     Maps {
         /// Print JSON instead of a table.
@@ -81,6 +85,22 @@ struct SilArgs {
 }
 
 #[derive(clap::Args)]
+struct ExperimentArgs {
+    /// A shipped suite (paper, generalisation) or a path to a suite .toml file.
+    #[arg(long, value_name = "NAME|PATH")]
+    suite: String,
+    /// Where runs.csv, timeseries/, summary.json, plots/ and report.md go. Finished runs found there are not run again.
+    #[arg(long, value_name = "DIR")]
+    out: PathBuf,
+    /// The suite's quick variant (fewer seeds, shorter runs).
+    #[arg(long)]
+    quick: bool,
+    /// Runs at once (default: the number of cores).
+    #[arg(long, value_name = "N")]
+    jobs: Option<usize>,
+}
+
+#[derive(clap::Args)]
 struct ReplayArgs {
     /// The run log (run.log in a SIL run directory).
     log: PathBuf,
@@ -114,6 +134,7 @@ fn main() -> ExitCode {
         Command::Run(args) => run(args),
         Command::Sil(args) => sil(args),
         Command::Replay(args) => replay(args),
+        Command::Experiment(args) => experiment(args),
         Command::Maps { json } => {
             maps(json);
             Ok(())
@@ -224,6 +245,60 @@ fn print_sil(out: &SilOutput) {
         out.crashes,
         out.log_path.display()
     );
+}
+
+fn experiment(a: ExperimentArgs) -> Result<(), String> {
+    let suite = Suite::load(&a.suite, a.quick).map_err(|e| e.to_string())?;
+    let jobs = a.jobs.unwrap_or_else(|| {
+        std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(1)
+    });
+    if jobs == 0 {
+        return Err("--jobs must be at least 1".into());
+    }
+    let command = format!(
+        "hil-sim experiment --suite {}{} --out {}",
+        a.suite,
+        if a.quick { " --quick" } else { "" },
+        a.out.display()
+    );
+    let opts = experiment::Options {
+        jobs,
+        progress: std::io::stderr().is_terminal(),
+        command,
+    };
+    eprintln!(
+        "suite {}: {} runs planned ({} seeds) on {} threads",
+        suite.name,
+        suite.planned_runs(),
+        suite.seeds.len(),
+        jobs
+    );
+    let out = experiment::run(&suite, &a.out, &opts).map_err(|e| e.to_string())?;
+    println!(
+        "{} runs: {} run now, {} already finished, {} failed; {:.1} s; report {}",
+        out.runs,
+        out.executed,
+        out.skipped,
+        out.failures.len(),
+        out.wall_s,
+        out.report.display()
+    );
+    for f in &out.failures {
+        eprintln!("failed: {}: {}", f.key, f.error);
+    }
+    for e in &out.plot_errors {
+        eprintln!("plot not drawn: {e}");
+    }
+    match (out.failures.len(), out.plot_errors.len()) {
+        (0, 0) => Ok(()),
+        (0, n) => Err(format!("{n} plot(s) could not be drawn")),
+        (n, _) => Err(format!(
+            "{n} of {} runs failed (the rest are in the report); run again to retry them",
+            out.runs
+        )),
+    }
 }
 
 fn replay(a: ReplayArgs) -> Result<(), String> {

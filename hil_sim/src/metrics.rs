@@ -18,10 +18,10 @@
 //! averaged over the run (the paper's shaded band); the interval standard
 //! deviation is reported too.
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// One row of the per-second time series.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Sample {
     pub t_s: f64,
     pub avg_idleness_s: f64,

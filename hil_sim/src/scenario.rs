@@ -19,7 +19,7 @@ use crate::metrics::Sample;
 use crate::world::{Start, World, WorldConfig, WorldSummary, derive_seed};
 
 /// How robots are placed at t = 0.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum StartMode {
     /// The reference's initial poses where the map has them (snapped to the

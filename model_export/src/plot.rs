@@ -1,43 +1,18 @@
 //! The learning curve as a PNG: mean reward per decision and the greedy
 //! Cumberland evaluation against the update number.
 //!
-//! Text is drawn with a TrueType font read at run time (plotters' `ab_glyph`
-//! backend needs no system font libraries); DejaVu Sans ships with the
-//! machine image. Without the font the plot is not drawn and the caller is
-//! told why.
+//! Text is drawn with the font `hil_sim::font` registers; without it the
+//! plot is not drawn and the caller is told why.
 
 use std::path::Path;
-use std::sync::OnceLock;
 
 use plotters::prelude::*;
 
 use crate::train::UpdateRow;
 
-/// Where the font is looked for.
-const FONT_PATHS: &[&str] = &[
-    "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
-    "/usr/share/fonts/TTF/DejaVuSans.ttf",
-    "/usr/share/fonts/dejavu/DejaVuSans.ttf",
-];
-
-fn register_font() -> Result<(), String> {
-    static FONT: OnceLock<Result<(), String>> = OnceLock::new();
-    FONT.get_or_init(|| {
-        let bytes = FONT_PATHS
-            .iter()
-            .find_map(|p| std::fs::read(p).ok())
-            .ok_or_else(|| format!("no font found (looked for {})", FONT_PATHS.join(", ")))?;
-        // Registered once per process; plotters keeps a 'static reference.
-        let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
-        plotters::style::register_font("sans-serif", FontStyle::Normal, bytes)
-            .map_err(|_| "the font file is not a usable TrueType font".to_string())
-    })
-    .clone()
-}
-
 /// Draws `rows` to `path` (PNG, 900 × 500).
 pub fn learning_curve(rows: &[UpdateRow], path: &Path) -> Result<(), String> {
-    register_font()?;
+    hil_sim::font::register()?;
     let draw = || -> Result<(), Box<dyn std::error::Error>> {
         let root = BitMapBackend::new(path, (900, 500)).into_drawing_area();
         root.fill(&WHITE)?;
