@@ -1,1 +1,33 @@
-//! End-to-end tests live in `tests/tests/`; this library is empty.
+//! End-to-end tests live in `tests/tests/`; this library holds what several
+//! of them share.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+/// The directory holding this build's binaries (`target/<profile>`).
+/// `cargo test --workspace` (the project's test command) builds
+/// `firmware-agent` and `hil-sim` there before running the tests; a test run
+/// of this crate alone builds them only if they are missing, so after
+/// editing the agent or the harness run it through the workspace (a nested
+/// `cargo build` here would resolve features differently and rebuild
+/// everything).
+pub fn binaries() -> PathBuf {
+    let exe = std::env::current_exe().expect("test executable path");
+    // target/<profile>/deps/<test>-<hash>
+    let dir = exe
+        .parent()
+        .and_then(Path::parent)
+        .expect("test executable in target/<profile>/deps")
+        .to_path_buf();
+    if !dir.join("firmware-agent").is_file() || !dir.join("hil-sim").is_file() {
+        let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+        let mut build = Command::new(cargo);
+        build.args(["build", "--workspace", "--bins"]);
+        if dir.file_name().is_some_and(|p| p == "release") {
+            build.arg("--release");
+        }
+        let status = build.status().expect("run cargo build");
+        assert!(status.success(), "building the binaries failed");
+    }
+    dir
+}

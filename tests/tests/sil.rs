@@ -6,35 +6,10 @@
 //! The binaries are the workspace's own, next to this test in
 //! `target/<profile>`.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::Command;
 
-/// The directory holding this build's binaries (`target/<profile>`).
-/// `cargo test --workspace` (the project's test command) builds
-/// `firmware-agent` and `hil-sim` there before running this; a test run of
-/// this crate alone builds them only if they are missing, so after editing
-/// the agent or the harness run it through the workspace (a nested `cargo
-/// build` here would resolve features differently and rebuild everything).
-fn binaries() -> PathBuf {
-    let exe = std::env::current_exe().expect("test executable path");
-    // target/<profile>/deps/sil-<hash>
-    let dir = exe
-        .parent()
-        .and_then(Path::parent)
-        .expect("test executable in target/<profile>/deps")
-        .to_path_buf();
-    if !dir.join("firmware-agent").is_file() || !dir.join("hil-sim").is_file() {
-        let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-        let mut build = Command::new(cargo);
-        build.args(["build", "--workspace", "--bins"]);
-        if dir.file_name().is_some_and(|p| p == "release") {
-            build.arg("--release");
-        }
-        let status = build.status().expect("run cargo build");
-        assert!(status.success(), "building the binaries failed");
-    }
-    dir
-}
+use tests::binaries;
 
 fn run_json(cmd: &mut Command) -> serde_json::Value {
     let out = cmd.output().expect("start the command");
