@@ -6,7 +6,6 @@
 //! The binaries are the workspace's own, next to this test in
 //! `target/<profile>`.
 
-use std::path::Path;
 use std::process::Command;
 
 use tests::binaries;

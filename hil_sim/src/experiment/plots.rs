@@ -14,6 +14,7 @@ use std::error::Error;
 use std::path::Path;
 
 use firmware_agent::strategy::StrategyKind;
+use image::ImageEncoder;
 use plotters::coord::Shift;
 use plotters::element::DashedPathElement;
 use plotters::prelude::*;
@@ -28,9 +29,8 @@ use crate::bounds::BoundsCache;
 pub struct Drawn {
     pub group: String,
     pub title: String,
-    /// Paths relative to the output directory.
+    /// The PNG's path relative to the output directory (the SVG is beside it).
     pub png: String,
-    pub svg: String,
 }
 
 /// Every chart drawn, and what could not be.
@@ -124,7 +124,6 @@ pub fn draw_all(suite: &Suite, results: &Results, dir: &Path) -> DrawOutcome {
                         group: g.name.clone(),
                         title,
                         png: format!("plots/{name}.png"),
-                        svg: format!("plots/{name}.svg"),
                     }),
                     Err(e) => out.errors.push(format!("{name}: {e}")),
                 }
@@ -139,9 +138,21 @@ fn save(dir: &Path, name: &str, size: (u32, u32), chart: &Chart) -> Result<(), S
     let png = dir.join(format!("{name}.png"));
     let svg = dir.join(format!("{name}.svg"));
     let bitmap = || -> Result<(), Box<dyn Error>> {
-        let root = BitMapBackend::new(&png, size).into_drawing_area();
-        render(&root, chart)?;
-        root.present()?;
+        let mut pixels = vec![0u8; size.0 as usize * size.1 as usize * 3];
+        {
+            let root = BitMapBackend::with_buffer(&mut pixels, size).into_drawing_area();
+            render(&root, chart)?;
+            root.present()?;
+        }
+        // plotters' own PNG writer uses the encoder's default level; the
+        // best level with adaptive filters makes the files about 2× smaller.
+        let file = std::io::BufWriter::new(std::fs::File::create(&png)?);
+        image::codecs::png::PngEncoder::new_with_quality(
+            file,
+            image::codecs::png::CompressionType::Best,
+            image::codecs::png::FilterType::Adaptive,
+        )
+        .write_image(&pixels, size.0, size.1, image::ColorType::Rgb8)?;
         Ok(())
     };
     bitmap().map_err(|e| format!("cannot draw {}: {e}", png.display()))?;
@@ -184,6 +195,27 @@ fn setting_slug(s: &Setting) -> String {
             super::store::join_times(&s.attrition_s, "-")
         }
     ))
+}
+
+/// Points a time-series line keeps at most: about one per pixel and a half
+/// of the plot's width, so nothing visible is lost while the files stay
+/// small (1800 per-second samples would draw three points per pixel).
+const MAX_LINE_POINTS: usize = 600;
+
+/// Every k-th sample (the last one kept), at most [`MAX_LINE_POINTS`].
+fn thin(band: Vec<BandPoint>) -> Vec<BandPoint> {
+    let step = band.len().div_ceil(MAX_LINE_POINTS).max(1);
+    if step == 1 {
+        return band;
+    }
+    let last = band.last().copied();
+    let mut out: Vec<BandPoint> = band.into_iter().step_by(step).collect();
+    if let Some(l) = last
+        && out.last().is_none_or(|p| p.t_s != l.t_s)
+    {
+        out.push(l);
+    }
+    out
 }
 
 /// The bound for the robots patrolling at each time, as steps.
@@ -231,7 +263,7 @@ fn charts(
                 let lines = g
                     .strategies
                     .iter()
-                    .map(|&k| (k, results.cell(s, k, seeds).band()))
+                    .map(|&k| (k, thin(results.cell(s, k, seeds).band())))
                     .filter(|(_, b)| !b.is_empty())
                     .collect();
                 let chart = Chart::Timeseries {
@@ -416,7 +448,7 @@ fn charts(
                         if s0.attrition_s.is_empty() {
                             "no attrition".to_string()
                         } else {
-                            format!("one robot lost per time in {} s", s0.attrition_text())
+                            format!("robots lost at {} s", s0.attrition_text())
                         }
                     );
                     let rows = panels.len().div_ceil(4).max(1) as u32;
@@ -534,7 +566,8 @@ where
                 }
                 c.draw_series(std::iter::once(Text::new(
                     format!("robot lost, {t} s"),
-                    (t + duration_s * 0.006, y_max * 0.985),
+                    // At the foot of the line, clear of the legend.
+                    (t + duration_s * 0.006, y_max * 0.05),
                     (FONT, 13).into_font().color(&kill),
                 )))?;
             }
@@ -695,7 +728,10 @@ where
                     .x_label_area_size(36)
                     .y_label_area_size(50)
                     .build_cartesian_2d(0.0..x_max + 1.0, 0.0..y_max)?;
+                let whole = |x: &f64| format!("{x:.0}");
                 c.configure_mesh()
+                    .x_labels(x_max as usize + 2)
+                    .x_label_formatter(&whole)
                     .x_desc("robots")
                     .y_desc("idleness (s)")
                     .axis_desc_style((FONT, 13))
@@ -722,7 +758,7 @@ where
                     4,
                     BLACK.stroke_width(1),
                 ))?
-                .label("ideal cyclic")
+                .label("ideal cyclic (fleet at start)")
                 .legend(|(x, y)| dashes(x, y, 14, BLACK.stroke_width(1)));
                 let grey = RGBColor(90, 90, 90);
                 c.draw_series(DashedLineSeries::new(
@@ -757,6 +793,24 @@ mod tests {
                 assert_ne!(a, b);
             }
         }
+    }
+
+    #[test]
+    fn thinning_keeps_the_ends_and_the_limit() {
+        let band: Vec<BandPoint> = (0..=1800)
+            .map(|t| BandPoint {
+                t_s: t as f64,
+                mean: t as f64,
+                min: 0.0,
+                max: 0.0,
+            })
+            .collect();
+        let thinned = thin(band);
+        assert!(thinned.len() <= MAX_LINE_POINTS + 1, "{}", thinned.len());
+        assert_eq!(thinned.first().map(|p| p.t_s), Some(0.0));
+        assert_eq!(thinned.last().map(|p| p.t_s), Some(1800.0));
+        let short: Vec<BandPoint> = thinned[..10].to_vec();
+        assert_eq!(thin(short.clone()), short);
     }
 
     #[test]

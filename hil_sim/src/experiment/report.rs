@@ -81,7 +81,8 @@ pub fn markdown(
     );
     let _ = writeln!(
         md,
-        "- World: the exact event-driven simulation (`hil-sim run`); every row of `runs.csv` is one run\n"
+        "- World: the exact event-driven simulation (`hil-sim run`); every row of `runs.csv` is one run; \
+         every plot is in `plots/` as PNG and as SVG\n"
     );
     let _ = writeln!(
         md,
@@ -108,13 +109,7 @@ pub fn markdown(
         if !plots.is_empty() {
             let _ = writeln!(md, "### Plots\n");
             for d in plots {
-                let _ = writeln!(
-                    md,
-                    "![{title}]({png})\n\n*{title}* ([SVG]({svg}))\n",
-                    title = d.title,
-                    png = d.png,
-                    svg = d.svg
-                );
+                let _ = writeln!(md, "![{title}]({png})\n", title = d.title, png = d.png);
             }
         }
     }
