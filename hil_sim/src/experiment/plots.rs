@@ -183,17 +183,9 @@ fn setting_slug(s: &Setting) -> String {
         "{}-n{}-r{}-c{}-a{}",
         s.map,
         s.agents,
-        if s.obs_radius_m.is_finite() {
-            format!("{}", s.obs_radius_m)
-        } else {
-            "inf".into()
-        },
+        s.radius_text().replace('∞', "inf"),
         s.comms * 100.0,
-        if s.attrition_s.is_empty() {
-            "none".into()
-        } else {
-            super::store::join_times(&s.attrition_s, "-")
-        }
+        s.attrition_text()
     ))
 }
 
@@ -439,17 +431,9 @@ fn charts(
                     let title = format!(
                         "{}: time-averaged idleness against fleet size · radius {} · {} % delivered · {}",
                         g.name,
-                        if s0.obs_radius_m.is_finite() {
-                            format!("{} m", s0.obs_radius_m)
-                        } else {
-                            "∞".into()
-                        },
+                        s0.radius_label(),
                         s0.comms * 100.0,
-                        if s0.attrition_s.is_empty() {
-                            "no attrition".to_string()
-                        } else {
-                            format!("robots lost at {} s", s0.attrition_text())
-                        }
+                        s0.losses_label()
                     );
                     let rows = panels.len().div_ceil(4).max(1) as u32;
                     (

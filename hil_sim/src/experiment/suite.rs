@@ -157,27 +157,37 @@ impl Setting {
         }
     }
 
-    /// One line naming the setting, for chart titles.
-    pub fn label(&self) -> String {
-        let lost = if self.attrition_s.is_empty() {
+    /// The radius with its unit: "40 m", or "∞".
+    pub fn radius_label(&self) -> String {
+        if self.obs_radius_m.is_finite() {
+            format!("{} m", self.obs_radius_m)
+        } else {
+            "∞".into()
+        }
+    }
+
+    /// "no attrition", or when robots are lost.
+    pub fn losses_label(&self) -> String {
+        if self.attrition_s.is_empty() {
             "no attrition".to_string()
         } else {
             format!("robots lost at {} s", self.attrition_text())
-        };
+        }
+    }
+
+    /// One line naming the setting, for chart titles.
+    pub fn label(&self) -> String {
         let burst = self
             .burst
             .map(|b| format!(" (bursts of {b})"))
             .unwrap_or_default();
         format!(
-            "{} · {} robots · radius {} · {} % delivered{burst} · {lost}",
+            "{} · {} robots · radius {} · {} % delivered{burst} · {}",
             self.map,
             self.agents,
-            if self.obs_radius_m.is_finite() {
-                format!("{} m", self.obs_radius_m)
-            } else {
-                "∞".into()
-            },
-            self.comms * 100.0
+            self.radius_label(),
+            self.comms * 100.0,
+            self.losses_label()
         )
     }
 }
