@@ -28,6 +28,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 use serde::Serialize;
 
+use crate::bounds::BoundsCache;
 use crate::metrics::Sample;
 use crate::scenario::Scenario;
 use aggregate::Results;
@@ -171,7 +172,9 @@ pub fn run(suite: &Suite, out: &Path, opts: &Options) -> Result<Outcome, Experim
 
     let plot_dir = out.join("plots");
     std::fs::create_dir_all(&plot_dir).map_err(io(&plot_dir))?;
-    let drawn = plots::draw_all(suite, &results, &plot_dir);
+    // One cache for the plots, the summary and the report: each map's tour is solved once.
+    let mut bounds = BoundsCache::default();
+    let drawn = plots::draw_all(suite, &results, &plot_dir, &mut bounds);
 
     let mut outcome = Outcome {
         runs: planned.len(),
@@ -185,10 +188,10 @@ pub fn run(suite: &Suite, out: &Path, opts: &Options) -> Result<Outcome, Experim
         runs_csv,
     };
     outcome.wall_s = started.elapsed().as_secs_f64();
-    let summary = report::summary_json(suite, &results, &outcome, opts);
+    let summary = report::summary_json(suite, &results, &outcome, opts, &mut bounds);
     let summary_path = out.join("summary.json");
     std::fs::write(&summary_path, format!("{summary:#}\n")).map_err(io(&summary_path))?;
-    let md = report::markdown(suite, &results, &outcome, &drawn.plots, opts);
+    let md = report::markdown(suite, &results, &outcome, &drawn.plots, opts, &mut bounds);
     std::fs::write(&outcome.report, md).map_err(io(&outcome.report))?;
     Ok(outcome)
 }

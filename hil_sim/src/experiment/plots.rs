@@ -103,16 +103,20 @@ struct ScalingPanel {
 }
 
 /// Draws every chart the suite's groups ask for into `dir`.
-pub fn draw_all(suite: &Suite, results: &Results, dir: &Path) -> DrawOutcome {
+pub fn draw_all(
+    suite: &Suite,
+    results: &Results,
+    dir: &Path,
+    bounds: &mut BoundsCache,
+) -> DrawOutcome {
     let mut out = DrawOutcome::default();
     if let Err(e) = crate::font::register() {
         out.errors.push(format!("no chart drawn: {e}"));
         return out;
     }
-    let mut bounds = BoundsCache::default();
     for g in &suite.groups {
         for kind in &g.plots {
-            for (name, chart, size) in charts(*kind, g, suite, results, &mut bounds) {
+            for (name, chart, size) in charts(*kind, g, suite, results, bounds) {
                 let title = match &chart {
                     Chart::Timeseries { title, .. }
                     | Chart::Bars { title, .. }
@@ -447,6 +451,20 @@ fn charts(
     }
 }
 
+/// The legend every chart draws: a light box at `position`, text of `size`.
+fn legend<'a, DB: DrawingBackend + 'a, CT: plotters::coord::CoordTranslate>(
+    c: &mut ChartContext<'a, DB, CT>,
+    position: SeriesLabelPosition,
+    size: u32,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    c.configure_series_labels()
+        .position(position)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK.mix(0.4))
+        .label_font((FONT, size))
+        .draw()
+}
+
 /// A dashed legend mark `width` pixels long.
 fn dashes(
     x: i32,
@@ -555,12 +573,7 @@ where
                     (FONT, 13).into_font().color(&kill),
                 )))?;
             }
-            c.configure_series_labels()
-                .position(SeriesLabelPosition::UpperLeft)
-                .background_style(WHITE.mix(0.85))
-                .border_style(BLACK.mix(0.4))
-                .label_font((FONT, 13))
-                .draw()?;
+            legend(&mut c, SeriesLabelPosition::UpperLeft, 13)?;
         }
         Chart::Bars {
             title,
@@ -620,12 +633,7 @@ where
                 });
                 c.draw_series(spreads)?;
             }
-            c.configure_series_labels()
-                .position(SeriesLabelPosition::UpperLeft)
-                .background_style(WHITE.mix(0.85))
-                .border_style(BLACK.mix(0.4))
-                .label_font((FONT, 13))
-                .draw()?;
+            legend(&mut c, SeriesLabelPosition::UpperLeft, 13)?;
         }
         Chart::Sweep { title, lines } => {
             let y_max = y_range(
@@ -681,12 +689,7 @@ where
                     }))?;
                 }
             }
-            c.configure_series_labels()
-                .position(SeriesLabelPosition::UpperRight)
-                .background_style(WHITE.mix(0.85))
-                .border_style(BLACK.mix(0.4))
-                .label_font((FONT, 13))
-                .draw()?;
+            legend(&mut c, SeriesLabelPosition::UpperRight, 13)?;
         }
         Chart::Scaling { title, panels } => {
             let (top, body) = root.split_vertically(50);
@@ -753,12 +756,7 @@ where
                 ))?
                 .label("lower bound")
                 .legend(move |(x, y)| dashes(x, y, 14, grey.stroke_width(1)));
-                c.configure_series_labels()
-                    .position(SeriesLabelPosition::UpperRight)
-                    .background_style(WHITE.mix(0.85))
-                    .border_style(BLACK.mix(0.4))
-                    .label_font((FONT, 11))
-                    .draw()?;
+                legend(&mut c, SeriesLabelPosition::UpperRight, 11)?;
             }
         }
     }

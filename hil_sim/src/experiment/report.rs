@@ -49,8 +49,8 @@ pub fn markdown(
     outcome: &Outcome,
     drawn: &[Drawn],
     opts: &Options,
+    bounds: &mut BoundsCache,
 ) -> String {
-    let mut bounds = BoundsCache::default();
     let mut md = String::new();
     let _ = writeln!(md, "# Experiment suite `{}`\n", suite.name);
     let _ = writeln!(md, "{}\n", suite.description);
@@ -103,7 +103,7 @@ pub fn markdown(
         }
         for t in &TABLES {
             let _ = writeln!(md, "### {}\n", t.heading);
-            table(&mut md, g, suite, results, t, &mut bounds);
+            table(&mut md, g, suite, results, t, bounds);
         }
         let plots: Vec<&Drawn> = drawn.iter().filter(|d| d.group == g.name).collect();
         if !plots.is_empty() {
@@ -282,8 +282,13 @@ fn stats_json(cell: &Cell<'_>) -> Value {
 
 /// `summary.json`: the invocation and, per group and setting, every
 /// strategy's figures over seeds with the bounds.
-pub fn summary_json(suite: &Suite, results: &Results, outcome: &Outcome, opts: &Options) -> Value {
-    let mut bounds = BoundsCache::default();
+pub fn summary_json(
+    suite: &Suite,
+    results: &Results,
+    outcome: &Outcome,
+    opts: &Options,
+    bounds: &mut BoundsCache,
+) -> Value {
     let groups: Vec<Value> = suite
         .groups
         .iter()

@@ -159,10 +159,11 @@ impl Setting {
 
     /// The radius with its unit: "40 m", or "∞".
     pub fn radius_label(&self) -> String {
+        let r = self.radius_text();
         if self.obs_radius_m.is_finite() {
-            format!("{} m", self.obs_radius_m)
+            r + " m"
         } else {
-            "∞".into()
+            r
         }
     }
 
