@@ -19,14 +19,19 @@
 //! alike in both; the agent adds the belief digest (a peer that missed
 //! messages catches up) and liveliness (a peer whose token vanished is
 //! treated as lost, like an attrition notice).
+//!
+//! Every frame in must carry the fleet key's tag, and is then checked
+//! against the sender's replay window; a frame that fails either, or that
+//! claims a sender outside the fleet or other than its key expression's, is
+//! counted ([`Counters`]) and never applied.
 
 use std::sync::Arc;
 
 use nalgebra::Point2;
 use proto::keys::{AgentTopic, Key, RobotTopic};
 use proto::{
-    AgentId, Body, Envelope, FleetId, LastVisitVec, MAX_ENCODED_LEN, MAX_FLEET, MAX_SEEN_NODES,
-    MONITOR_ID, Message, NodeId, SeenNode, SeenPeer,
+    AgentId, Body, DecodeError, Envelope, FleetId, FleetKey, LastVisitVec, MAX_ENCODED_LEN,
+    MAX_FLEET, MAX_SEEN_NODES, MONITOR_ID, Message, NodeId, ReplayWindow, SeenNode, SeenPeer,
 };
 use serde::Serialize;
 
@@ -88,6 +93,12 @@ pub struct AgentSetup {
     pub clock: ClockSource,
     /// Receive-side fault injection (the SIL harness's message loss).
     pub loss: Option<ReceiveLoss>,
+    /// The fleet's key: every frame out is tagged with it, every frame in
+    /// must carry its tag.
+    pub key: FleetKey,
+    /// This agent's boot count (kept across restarts by the binary): the
+    /// envelope's `boot`, so peers accept its sequence numbers starting again.
+    pub boot: u32,
 }
 
 /// One frame to publish on `key`.
@@ -131,9 +142,19 @@ pub struct Counters {
     /// Peer messages lost on purpose (fault injection) or evicted from a full
     /// receive ring (reported by the link, [`Agent::note_ring_overflow`]).
     pub msgs_dropped: u64,
-    /// Frames refused: malformed, of another fleet, a sender that is not the
-    /// key's or not in the fleet, a body on the wrong topic.
+    /// Frames refused, for any reason: the three counters below, or
+    /// malformed under a valid tag (another protocol version, a body on the
+    /// wrong key, a value no correct sender produces).
     pub msgs_rejected: u64,
+    /// Refused: the tag is not the fleet key's (forged, corrupted, another
+    /// fleet's key), or the frame is too short to carry one.
+    pub rejected_tag: u64,
+    /// Refused: a replay (a frame of that sender accepted before, or of its
+    /// earlier boot).
+    pub rejected_replay: u64,
+    /// Refused: of another fleet, a sender outside the fleet, this agent's
+    /// own id, or not the sender its key expression names.
+    pub rejected_sender: u64,
     /// Applied messages the strategy or belief ignored (unknown node or agent).
     pub msgs_ignored: u64,
     /// Frames that could not be queued: the outbox was full.
@@ -184,8 +205,15 @@ pub struct Agent {
     pose_seq: u32,
     nav: Option<Nav>,
     sensing: Sensing,
-    /// Highest sequence number heard from each sender (0: none).
+    /// Highest sequence number heard from each sender in its current boot
+    /// (0: none).
     heard: [u32; MAX_FLEET],
+    /// Which frames of each peer were accepted (replay protection).
+    peer_windows: [ReplayWindow; MAX_FLEET],
+    /// The same for the robot base's pose and sensing and the fleet clock.
+    robot_windows: [ReplayWindow; 3],
+    key: FleetKey,
+    boot: u32,
     /// Peers believed lost (bit per id), and peers whose token was seen.
     gone: u32,
     alive: u32,
@@ -203,6 +231,24 @@ pub struct Agent {
 const STATE: usize = 0;
 const DIGEST: usize = 1;
 const TELEMETRY: usize = 2;
+
+/// Indices of [`Agent::robot_windows`].
+const POSE: usize = 0;
+const SENSE: usize = 1;
+const CLOCK: usize = 2;
+
+/// Why a frame was refused; each reason has its counter.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Refusal {
+    /// Not a frame of this protocol version, or a body on the wrong key.
+    Malformed,
+    /// The tag is not the fleet key's.
+    Tag,
+    /// A frame of this sender accepted before, or from its earlier boot.
+    Replay,
+    /// Another fleet, a sender outside the fleet, or not the key's sender.
+    Sender,
+}
 
 /// Why a setup cannot run.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
@@ -270,6 +316,10 @@ impl Agent {
                 peers: heapless::Vec::new(),
             },
             heard: [0; MAX_FLEET],
+            peer_windows: [ReplayWindow::default(); MAX_FLEET],
+            robot_windows: [ReplayWindow::default(); 3],
+            key: setup.key,
+            boot: setup.boot,
             gone: 0,
             alive: 0,
             due: [f64::NEG_INFINITY; 3],
@@ -339,8 +389,7 @@ impl Agent {
 
     /// A frame from peer `from` on `agent/<from>/<topic>`.
     pub fn on_peer_frame(&mut self, from: AgentId, topic: AgentTopic, frame: &[u8]) {
-        let Ok(msg) = proto::decode(frame) else {
-            self.counters.msgs_rejected += 1;
+        let Some(msg) = self.authentic(frame) else {
             return;
         };
         let env = msg.envelope;
@@ -349,14 +398,20 @@ impl Agent {
             || env.sender != from
             || from == self.id
             || sender >= self.fleet_size
-            || AgentTopic::of(&msg.body) != Some(topic)
         {
-            self.counters.msgs_rejected += 1;
-            return;
+            return self.refuse(Refusal::Sender);
         }
-        self.heard[sender] = self.heard[sender].max(env.seq);
+        if AgentTopic::of(&msg.body) != Some(topic) {
+            return self.refuse(Refusal::Malformed);
+        }
+        if self.peer_windows[sender].accept(env.boot, env.seq).is_err() {
+            return self.refuse(Refusal::Replay);
+        }
+        self.heard[sender] = self.peer_windows[sender]
+            .latest()
+            .map_or(env.seq, |(_, top)| top);
         if let Some(loss) = self.loss.as_mut()
-            && !loss.delivers(from, env.seq)
+            && !loss.delivers_message(&env)
         {
             self.counters.msgs_dropped += 1;
             return;
@@ -426,9 +481,9 @@ impl Agent {
     }
 
     fn take_pose(&mut self, frame: &[u8]) -> Option<Point2<f32>> {
-        let msg = self.own_robot_frame(frame)?;
+        let msg = self.own_robot_frame(frame, POSE)?;
         let Body::Pose { x_m, y_m, .. } = msg.body else {
-            self.counters.msgs_rejected += 1;
+            self.refuse(Refusal::Malformed);
             return None;
         };
         let here = Point2::new(x_m, y_m);
@@ -439,12 +494,11 @@ impl Agent {
 
     /// What the robot senses (`robot/<id>/sense`); kept until the next one.
     pub fn on_sense_frame(&mut self, frame: &[u8]) {
-        let Some(msg) = self.own_robot_frame(frame) else {
+        let Some(msg) = self.own_robot_frame(frame, SENSE) else {
             return;
         };
         let Body::Sensed { nodes, peers } = msg.body else {
-            self.counters.msgs_rejected += 1;
-            return;
+            return self.refuse(Refusal::Malformed);
         };
         self.sensing.seq = msg.envelope.seq;
         self.sensing.nodes = nodes;
@@ -453,17 +507,22 @@ impl Agent {
 
     /// A tick of the simulation clock (`magec/<fleet>/clock`).
     pub fn on_clock_frame(&mut self, frame: &[u8]) {
-        match proto::decode(frame) {
-            Ok(Message {
-                envelope,
-                body: Body::Clock { time_s },
-            }) if envelope.fleet == self.fleet => {
-                // The clock only moves forward (a late tick is ignored).
-                if self.sim_time.is_none_or(|t| time_s > t) {
-                    self.sim_time = Some(time_s);
-                }
-            }
-            _ => self.counters.msgs_rejected += 1,
+        let Some(msg) = self.authentic(frame) else {
+            return;
+        };
+        let Body::Clock { time_s } = msg.body else {
+            return self.refuse(Refusal::Malformed);
+        };
+        let env = msg.envelope;
+        if env.fleet != self.fleet || env.sender != MONITOR_ID {
+            return self.refuse(Refusal::Sender);
+        }
+        if self.robot_windows[CLOCK].accept(env.boot, env.seq).is_err() {
+            return self.refuse(Refusal::Replay);
+        }
+        // The clock only moves forward (a late tick is ignored).
+        if self.sim_time.is_none_or(|t| time_s > t) {
+            self.sim_time = Some(time_s);
         }
     }
 
@@ -785,6 +844,7 @@ impl Agent {
             envelope: Envelope {
                 fleet: self.fleet,
                 sender: self.id,
+                boot: self.boot,
                 seq: self.seq,
                 time_s: now,
             },
@@ -795,7 +855,7 @@ impl Agent {
             len: 0,
             bytes: [0; MAX_ENCODED_LEN],
         };
-        match proto::encode(&msg, &mut out.bytes) {
+        match proto::encode(&msg, &self.key, &mut out.bytes) {
             Ok(frame) => {
                 out.len = frame.len();
                 self.queue(out);
@@ -844,15 +904,49 @@ impl Agent {
         fits
     }
 
-    fn own_robot_frame(&mut self, frame: &[u8]) -> Option<Message> {
-        match proto::decode(frame) {
-            Ok(msg) if msg.envelope.fleet == self.fleet && msg.envelope.sender == self.id => {
-                Some(msg)
-            }
-            _ => {
-                self.counters.msgs_rejected += 1;
+    /// A frame from this agent's own robot base (`robot/<id>/...`, sent
+    /// under the agent's id), checked against `stream`'s replay window.
+    fn own_robot_frame(&mut self, frame: &[u8], stream: usize) -> Option<Message> {
+        let msg = self.authentic(frame)?;
+        let env = msg.envelope;
+        if env.fleet != self.fleet || env.sender != self.id {
+            self.refuse(Refusal::Sender);
+            return None;
+        }
+        if self.robot_windows[stream]
+            .accept(env.boot, env.seq)
+            .is_err()
+        {
+            self.refuse(Refusal::Replay);
+            return None;
+        }
+        Some(msg)
+    }
+
+    /// The message of `frame` if its tag is the fleet key's and it decodes;
+    /// otherwise the refusal is counted.
+    fn authentic(&mut self, frame: &[u8]) -> Option<Message> {
+        match proto::decode(frame, &self.key) {
+            Ok(msg) => Some(msg),
+            Err(DecodeError::BadTag | DecodeError::Truncated) => {
+                self.refuse(Refusal::Tag);
                 None
             }
+            Err(_) => {
+                self.refuse(Refusal::Malformed);
+                None
+            }
+        }
+    }
+
+    fn refuse(&mut self, why: Refusal) {
+        let c = &mut self.counters;
+        c.msgs_rejected += 1;
+        match why {
+            Refusal::Malformed => {}
+            Refusal::Tag => c.rejected_tag += 1,
+            Refusal::Replay => c.rejected_replay += 1,
+            Refusal::Sender => c.rejected_sender += 1,
         }
     }
 
@@ -963,9 +1057,15 @@ mod tests {
     use crate::config::AgentConfig;
     use proto::MAX_IDLENESS_NODES;
 
+    const KEY_HEX: &str = "000102030405060708090a0b0c0d0e0f101112131415161718191a1b1c1d1e1f";
+
+    fn key() -> FleetKey {
+        FleetKey::from_hex(KEY_HEX).unwrap()
+    }
+
     fn agent(strategy: &str, delivery: f64) -> Agent {
         let config: AgentConfig = serde_json::from_str(&format!(
-            r#"{{"fleet": 1, "agent": 0, "fleet_size": 6, "map": "cumberland",
+            r#"{{"fleet": 1, "agent": 0, "fleet_size": 6, "map": "cumberland", "fleet_key": "{KEY_HEX}",
                 "strategy": "{strategy}", "clock": "sim", "obs_radius_m": 40.0,
                 "fault_injection": {{"loss": {{"model": "bernoulli", "delivery": {delivery}}}, "seed": 1}}}}"#
         ))
@@ -978,13 +1078,14 @@ mod tests {
             envelope: Envelope {
                 fleet: 1,
                 sender,
+                boot: 1,
                 seq,
                 time_s: t,
             },
             body,
         };
         let mut buf = vec![0u8; MAX_ENCODED_LEN];
-        let len = proto::encode(&msg, &mut buf).unwrap().len();
+        let len = proto::encode(&msg, &key(), &mut buf).unwrap().len();
         buf.truncate(len);
         buf
     }
@@ -1027,7 +1128,7 @@ mod tests {
                 if let Ok(Message {
                     body: Body::Goal { node, .. },
                     ..
-                }) = proto::decode(out.frame())
+                }) = proto::decode(out.frame(), &key())
                 {
                     at = node;
                 }
@@ -1088,11 +1189,13 @@ mod tests {
         ] {
             a.on_peer_frame(from, topic, &bytes);
         }
-        assert_eq!(a.counters().msgs_rejected, 6);
-        assert_eq!(a.counters().msgs_in, 1);
+        let c = a.counters();
+        assert_eq!(c.msgs_rejected, 6);
+        assert_eq!((c.rejected_sender, c.rejected_tag), (3, 2));
+        assert_eq!(c.msgs_in, 1);
         // Another fleet's frame.
         let mut other = frame(2, 3, 5.0, visit);
-        let msg = proto::decode(&other).unwrap();
+        let msg = proto::decode(&other, &key()).unwrap();
         let msg = Message {
             envelope: Envelope {
                 fleet: 2,
@@ -1101,9 +1204,81 @@ mod tests {
             ..msg
         };
         other = vec![0u8; MAX_ENCODED_LEN];
-        let len = proto::encode(&msg, &mut other).unwrap().len();
+        let len = proto::encode(&msg, &key(), &mut other).unwrap().len();
         a.on_peer_frame(2, AgentTopic::Visit, &other[..len]);
         assert_eq!(a.counters().msgs_rejected, 7);
+        assert_eq!(a.counters().rejected_sender, 4);
+    }
+
+    #[test]
+    fn forged_and_replayed_frames_are_counted_and_never_applied() {
+        let mut a = agent("sebs", 1.0);
+        a.set_sim_time(100.0);
+        let visit = |node| Body::Visit { node, time_s: 99.0 };
+        // Forged: a frame claiming a visit, tagged with a key not the fleet's.
+        let forger = FleetKey::new(&[0xee; 32]).unwrap();
+        let msg = Message {
+            envelope: Envelope {
+                fleet: 1,
+                sender: 2,
+                boot: 1,
+                seq: 1,
+                time_s: 99.0,
+            },
+            body: visit(4),
+        };
+        let mut buf = vec![0u8; MAX_ENCODED_LEN];
+        let forged = proto::encode(&msg, &forger, &mut buf).unwrap().to_vec();
+        a.on_peer_frame(2, AgentTopic::Visit, &forged);
+        assert_eq!(a.counters().rejected_tag, 1);
+        assert_eq!(a.belief().last_visit(4), 0.0);
+        // A forged frame does not move the window: the genuine seq 1 passes.
+        let genuine = frame(2, 1, 99.0, visit(5));
+        a.on_peer_frame(2, AgentTopic::Visit, &genuine);
+        assert_eq!(a.belief().last_visit(5), 99.0);
+        // Replayed, now and after later frames: refused.
+        a.on_peer_frame(2, AgentTopic::Visit, &genuine);
+        a.on_peer_frame(2, AgentTopic::Visit, &frame(2, 2, 99.0, visit(6)));
+        a.on_peer_frame(2, AgentTopic::Visit, &genuine);
+        assert_eq!(a.counters().rejected_replay, 2);
+        assert_eq!(a.counters().msgs_in, 2);
+        // The peer restarted (boot 2) and numbers from 1 again: accepted;
+        // its first boot's frames are now stale.
+        let mut restarted = Message {
+            envelope: Envelope {
+                boot: 2,
+                ..msg.envelope
+            },
+            body: visit(7),
+        };
+        restarted.envelope.seq = 1;
+        let len = proto::encode(&restarted, &key(), &mut buf).unwrap().len();
+        a.on_peer_frame(2, AgentTopic::Visit, &buf[..len]);
+        assert_eq!(a.belief().last_visit(7), 99.0);
+        a.on_peer_frame(2, AgentTopic::Visit, &frame(2, 3, 99.0, visit(8)));
+        assert_eq!(a.belief().last_visit(8), 0.0);
+        let c = a.counters();
+        assert_eq!((c.rejected_tag, c.rejected_replay, c.msgs_in), (1, 3, 3));
+        assert_eq!(c.msgs_rejected, 4);
+        // Robot-side frames too: a replayed clock tick and a forged pose.
+        a.on_clock_frame(&frame(MONITOR_ID, 1, 120.0, Body::Clock { time_s: 120.0 }));
+        a.on_clock_frame(&frame(MONITOR_ID, 1, 120.0, Body::Clock { time_s: 120.0 }));
+        let pose = Message {
+            envelope: Envelope {
+                sender: 0,
+                ..msg.envelope
+            },
+            body: Body::Pose {
+                x_m: 0.0,
+                y_m: 0.0,
+                heading_rad: 0.0,
+            },
+        };
+        let forged_pose = proto::encode(&pose, &forger, &mut buf).unwrap().to_vec();
+        assert_eq!(a.on_pose_frame(&forged_pose), None);
+        let c = a.counters();
+        assert_eq!((c.rejected_tag, c.rejected_replay), (2, 4));
+        assert_eq!(a.now(), 120.0);
     }
 
     #[test]

@@ -4,6 +4,7 @@
 //! ```json
 //! {
 //!   "fleet": 1, "agent": 0, "fleet_size": 6,
+//!   "fleet_key": "<64 hex digits: openssl rand -hex 32>", "boot_file": "/var/lib/magec/boot",
 //!   "map": "cumberland", "strategy": "magec", "model": "magec-lean-int8",
 //!   "origins": [3, 17, 25, 30, 8, 12],
 //!   "link": { "listen": ["tcp/127.0.0.1:7448"], "connect": ["tcp/127.0.0.1:7447"], "lease_ms": 1000 },
@@ -11,19 +12,19 @@
 //! }
 //! ```
 //!
-//! Every field but `fleet`, `agent`, `fleet_size`, `map` and `strategy` has
-//! a default ([`AgentConfig`] documents each). Unknown fields are refused, so a
+//! Every field but `fleet`, `agent`, `fleet_size`, `fleet_key`, `map` and
+//! `strategy` has a default ([`AgentConfig`] documents each). Unknown fields are refused, so a
 //! misspelt option is an error rather than silently ignored.
 
 use std::path::Path;
 use std::sync::Arc;
 
-use proto::{AgentId, FleetId, MAX_FLEET, NodeId};
+use proto::{AgentId, FleetId, FleetKey, MAX_FLEET, NodeId};
 use serde::{Deserialize, Serialize};
 
 use crate::agent::{AgentSetup, ClockSource};
 use crate::link::LinkSettings;
-use crate::loss::{LossModel, ReceiveLoss};
+use crate::loss::{LossModel, LossWindow, ReceiveLoss};
 use crate::map::{self, Map};
 use crate::policy::{self, Capacity};
 use crate::strategy::{self, FleetPlan, StrategyKind};
@@ -38,6 +39,16 @@ pub struct AgentConfig {
     pub agent: AgentId,
     /// Robots in the fleet at the start (at most 32).
     pub fleet_size: usize,
+    /// The fleet's shared secret for authenticating messages, as 32 to 128
+    /// hex digits (`openssl rand -hex 32`). Never logged.
+    pub fleet_key: FleetKeyHex,
+    /// Where the agent keeps its boot count, so that after a restart its
+    /// peers accept its messages (numbered from 1 again) and refuse replays
+    /// of its earlier ones. `null`: the boot count is the system clock's
+    /// UNIX seconds at start, which needs a clock that does not step back
+    /// across a restart and restarts at least a second apart.
+    #[serde(default)]
+    pub boot_file: Option<String>,
     /// A shipped map's name or a path to a patrolling_sim `.graph` file.
     pub map: String,
     /// `magec` or a classic strategy (`cyclic`, `sebs`, ...).
@@ -83,12 +94,39 @@ pub struct AgentConfig {
     pub fault_injection: Option<FaultInjection>,
 }
 
-/// Peer messages dropped on purpose at reception.
+/// What [`AgentConfig::redacted`] puts in place of the key.
+pub const REDACTED: &str = "<redacted>";
+
+/// The fleet key as the configuration holds it: hex text. `Debug` never
+/// shows it, so a logged configuration does not leak it.
+#[derive(Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(transparent)]
+pub struct FleetKeyHex(pub String);
+
+impl FleetKeyHex {
+    /// The key, ready to use.
+    pub fn key(&self) -> Result<FleetKey, proto::KeyError> {
+        FleetKey::from_hex(&self.0)
+    }
+}
+
+impl std::fmt::Debug for FleetKeyHex {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("FleetKeyHex(<secret>)")
+    }
+}
+
+/// Peer messages dropped on purpose at reception: `loss` all the time, and
+/// on top of it the scheduled `windows` (fleet time, by each message's send
+/// time: `[{"from_s": 120, "until_s": 160, "delivery": 0}]` loses every
+/// peer message sent in those 40 s; see [`crate::loss`]).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct FaultInjection {
     pub loss: LossModel,
     pub seed: u64,
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub windows: Vec<LossWindow>,
 }
 
 fn default_model() -> String {
@@ -126,6 +164,12 @@ pub enum ConfigError {
     Field {
         field: &'static str,
         problem: String,
+    },
+    #[error("boot count file {path}: {source}")]
+    Boot {
+        path: String,
+        #[source]
+        source: std::io::Error,
     },
 }
 
@@ -165,6 +209,9 @@ impl AgentConfig {
                 format!("{} is not below fleet_size {}", self.agent, self.fleet_size),
             ));
         }
+        self.fleet_key
+            .key()
+            .map_err(|e| field("fleet_key", e.to_string()))?;
         let kind =
             StrategyKind::parse(&self.strategy).map_err(|e| field("strategy", e.to_string()))?;
         if !self.origins.is_empty() && self.origins.len() != self.fleet_size {
@@ -214,14 +261,34 @@ impl AgentConfig {
             f.loss
                 .validate()
                 .map_err(|e| field("fault_injection.loss", e.to_string()))?;
+            crate::loss::validate_windows(&f.windows)
+                .map_err(|e| field("fault_injection.windows", e))?;
         }
         Ok(kind)
     }
 
-    /// Checks the configuration, loads the map (and the model for MAGEC) and
-    /// builds the agent's parts.
+    /// Checks the configuration, loads the map (and the model for MAGEC),
+    /// counts this boot (see [`boot_file`](Self::boot_file)) and builds the
+    /// agent's parts.
     pub fn setup(&self) -> Result<AgentSetup, ConfigError> {
+        let boot = match &self.boot_file {
+            Some(path) => crate::boot::next(Path::new(path)).map_err(|source| ConfigError::Boot {
+                path: path.clone(),
+                source,
+            })?,
+            None => crate::boot::from_clock(),
+        };
+        self.setup_with_boot(boot)
+    }
+
+    /// [`setup`](Self::setup) with a given boot count, touching no boot file
+    /// (replays and tests).
+    pub fn setup_with_boot(&self, boot: u32) -> Result<AgentSetup, ConfigError> {
         let kind = self.check()?;
+        let key = self
+            .fleet_key
+            .key()
+            .map_err(|e| field("fleet_key", e.to_string()))?;
         let map = map::load(&self.map).map_err(|e| field("map", e.to_string()))?;
         if let Some(&bad) = self
             .origins
@@ -267,8 +334,22 @@ impl AgentConfig {
             loss: self
                 .fault_injection
                 .as_ref()
-                .map(|f| ReceiveLoss::new(f.loss.clone(), f.seed, self.agent, self.fleet_size)),
+                .map(|f| {
+                    ReceiveLoss::new(f.loss.clone(), f.seed, self.agent, self.fleet_size)
+                        .with_windows(f.windows.clone())
+                }),
+            key,
+            boot,
         })
+    }
+
+    /// This configuration with the fleet key replaced by a placeholder, to
+    /// print or record (a run log) without leaking the key.
+    pub fn redacted(&self) -> AgentConfig {
+        AgentConfig {
+            fleet_key: FleetKeyHex(REDACTED.to_owned()),
+            ..self.clone()
+        }
     }
 
     /// The map this configuration names, loaded.
@@ -282,7 +363,8 @@ mod tests {
     use super::*;
 
     fn minimal() -> &'static str {
-        r#"{"fleet": 1, "agent": 2, "fleet_size": 6, "map": "cumberland", "strategy": "cyclic"}"#
+        r#"{"fleet": 1, "agent": 2, "fleet_size": 6, "map": "cumberland", "strategy": "cyclic",
+            "fleet_key": "000102030405060708090a0b0c0d0e0f101112131415161718191a1b1c1d1e1f"}"#
     }
 
     fn parse(text: &str) -> Result<AgentConfig, serde_json::Error> {
@@ -324,6 +406,8 @@ mod tests {
             ("telemetry_hz", "0", "telemetry_hz"),
             ("obs_radius_m", "-1", "obs_radius_m"),
             ("origins", "[1, 2]", "origins"),
+            ("fleet_key", r#""0011""#, "fleet_key"),
+            ("fleet_key", r#""not hex at all, not hex at all, not hex at all, not hex at all!""#, "fleet_key"),
             (
                 "fault_injection",
                 r#"{"loss": {"model": "bernoulli", "delivery": 2.0}, "seed": 1}"#,
@@ -347,6 +431,37 @@ mod tests {
             }
             other => panic!("{:?}", other.err()),
         }
+    }
+
+    #[test]
+    fn the_key_is_never_shown() {
+        let c = parse(minimal()).unwrap();
+        let shown = format!("{c:?}");
+        assert!(!shown.contains("0a0b0c"), "{shown}");
+        assert!(shown.contains("<secret>"), "{shown}");
+        let mut bad = c.clone();
+        bad.fleet_key = FleetKeyHex("ab".repeat(8));
+        let e = bad.check().unwrap_err().to_string();
+        assert!(!e.contains("abab"), "{e}");
+        assert!(e.contains("fleet_key"), "{e}");
+    }
+
+    #[test]
+    fn the_boot_count_goes_up_at_every_setup() {
+        let dir = std::env::temp_dir().join(format!("magec-boot-test-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("boot");
+        let _ = std::fs::remove_file(&path);
+        let mut c = parse(minimal()).unwrap();
+        c.boot_file = Some(path.display().to_string());
+        assert_eq!(c.setup().unwrap().boot, 1);
+        assert_eq!(c.setup().unwrap().boot, 2);
+        std::fs::write(&path, "garbage").unwrap();
+        match c.setup() {
+            Err(ConfigError::Boot { path: p, .. }) => assert!(p.ends_with("boot")),
+            other => panic!("{:?}", other.err()),
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]

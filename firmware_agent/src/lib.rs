@@ -9,6 +9,7 @@
 
 pub mod agent;
 pub mod belief;
+pub mod boot;
 pub mod config;
 pub mod link;
 pub mod loss;

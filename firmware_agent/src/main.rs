@@ -180,7 +180,7 @@ fn main() -> ExitCode {
         }
     };
     if cli.print_config {
-        match serde_json::to_string_pretty(&config) {
+        match serde_json::to_string_pretty(&config.redacted()) {
             Ok(text) => println!("{text}"),
             Err(e) => eprintln!("firmware-agent: {e}"),
         }
@@ -282,6 +282,9 @@ fn run(config: &AgentConfig) -> Result<(), RunError> {
         msgs_out = c.msgs_out,
         msgs_dropped = c.msgs_dropped,
         msgs_rejected = c.msgs_rejected,
+        rejected_tag = c.rejected_tag,
+        rejected_replay = c.rejected_replay,
+        rejected_sender = c.rejected_sender,
         publish_errors,
     );
     link.close()?;

@@ -290,6 +290,7 @@ fn agent_path(strategy: &str) -> (usize, usize) {
 
     let config: AgentConfig = serde_json::from_str(&format!(
         r#"{{"fleet": 1, "agent": 0, "fleet_size": {AGENTS}, "map": "cumberland",
+            "fleet_key": "000102030405060708090a0b0c0d0e0f101112131415161718191a1b1c1d1e1f",
             "strategy": "{strategy}", "origins": [0, 5, 10, 15, 20, 25], "clock": "sim",
             "obs_radius_m": 40.0,
             "fault_injection": {{"loss": {{"model": "bernoulli", "delivery": 0.5}}, "seed": 3}}}}"#
@@ -297,18 +298,20 @@ fn agent_path(strategy: &str) -> (usize, usize) {
     .unwrap();
     let mut agent = Agent::new(config.setup().unwrap()).unwrap();
     let map = config.load_map().unwrap();
+    let key = config.fleet_key.key().unwrap();
     let encode = |sender: u16, seq: u32, t: f64, body: Body| -> Vec<u8> {
         let msg = Message {
             envelope: Envelope {
                 fleet: 1,
                 sender,
+                boot: 1,
                 seq,
                 time_s: t,
             },
             body,
         };
         let mut buf = vec![0u8; MAX_ENCODED_LEN];
-        let len = proto::encode(&msg, &mut buf).unwrap().len();
+        let len = proto::encode(&msg, &key, &mut buf).unwrap().len();
         buf.truncate(len);
         buf
     };
@@ -330,14 +333,16 @@ fn agent_path(strategy: &str) -> (usize, usize) {
                     next,
                     time_s: t - 1.0,
                 };
-                (p, AgentTopic::Intent, encode(p, seq, t, body))
+                (p, AgentTopic::Intent, encode(p, 2 * seq, t, body))
             })
             .chain([(
                 2,
                 AgentTopic::Belief,
+                // One sequence per sender (its replay window refuses a
+                // number far below its latest).
                 encode(
                     2,
-                    seq + 1000,
+                    2 * seq + 1,
                     t,
                     Body::BeliefDigest {
                         first: 0,
@@ -398,7 +403,7 @@ fn agent_path(strategy: &str) -> (usize, usize) {
                     && let Ok(Message {
                         body: Body::Goal { node, .. },
                         ..
-                    }) = proto::decode(out.frame())
+                    }) = proto::decode(out.frame(), &key)
                 {
                     goal = Some(node);
                 }

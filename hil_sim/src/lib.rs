@@ -20,6 +20,7 @@ pub mod cli;
 pub mod experiment;
 pub mod faults;
 pub mod font;
+pub mod intruder;
 pub mod kinematics;
 pub mod metrics;
 pub mod procstat;

@@ -3,6 +3,7 @@
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
+use firmware_agent::config::FleetKeyHex;
 use firmware_agent::map::{SHIPPED_MAPS, shipped};
 use firmware_agent::strategy::StrategyKind;
 use firmware_agent::tour::{DEFAULT_RESTARTS, FLEET_TOUR_SEED, Tour};
@@ -38,6 +39,8 @@ enum Command {
     Replay(ReplayArgs),
     /// Run an experiment suite (many scenarios × strategies × seeds in parallel) and write tables, plots and a report.
     Experiment(ExperimentArgs),
+    /// Attack a running fleet without its key (forged, replayed and malformed frames) and print what was sent, as JSON: for security tests.
+    Intruder(IntruderArgs),
     /// List the shipped maps with their size and cyclic tour length.
     Maps {
         /// Print JSON instead of a table.
@@ -101,12 +104,44 @@ struct ExperimentArgs {
 }
 
 #[derive(clap::Args)]
+struct IntruderArgs {
+    /// A Zenoh endpoint of the fleet (repeatable: the harness and every agent).
+    #[arg(long, required = true)]
+    connect: Vec<String>,
+    #[arg(long, default_value_t = 1)]
+    fleet: u32,
+    /// Agents in the fleet.
+    #[arg(long)]
+    agents: usize,
+    /// The fleet's map (a shipped name or a .graph file), for its node count.
+    #[arg(long, default_value = "cumberland")]
+    map: String,
+    /// Attack from this fleet time, seconds.
+    #[arg(long, default_value_t = 0.0)]
+    from: f64,
+    /// Stop at this fleet time, seconds.
+    #[arg(long)]
+    until: f64,
+    /// Seconds of fleet time between attack rounds.
+    #[arg(long, default_value_t = 1.0)]
+    period: f64,
+    /// Malformed frames per round.
+    #[arg(long, default_value_t = 6)]
+    flood: usize,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+}
+
+#[derive(clap::Args)]
 struct ReplayArgs {
     /// The run log (run.log in a SIL run directory).
     log: PathBuf,
     /// Which agent to replay (default: every agent).
     #[arg(long)]
     agent: Option<u16>,
+    /// The fleet key file (default: fleet.key beside the log, as `hil-sim sil` writes it).
+    #[arg(long, value_name = "PATH")]
+    fleet_key_file: Option<PathBuf>,
     /// Print JSON instead of a table.
     #[arg(long)]
     json: bool,
@@ -134,6 +169,7 @@ fn main() -> ExitCode {
         Command::Run(args) => run(args),
         Command::Sil(args) => sil(args),
         Command::Replay(args) => replay(args),
+        Command::Intruder(args) => intruder(args),
         Command::Experiment(args) => experiment(args),
         Command::Maps { json } => {
             maps(json);
@@ -301,15 +337,46 @@ fn experiment(a: ExperimentArgs) -> Result<(), String> {
     }
 }
 
+fn intruder(a: IntruderArgs) -> Result<(), String> {
+    let map = firmware_agent::map::load(&a.map).map_err(|e| e.to_string())?;
+    let cfg = hil_sim::intruder::IntruderConfig {
+        connect: a.connect,
+        fleet: a.fleet,
+        agents: a.agents,
+        nodes: map.node_count(),
+        from_s: a.from,
+        until_s: a.until,
+        period_s: a.period,
+        flood: a.flood,
+        silence_timeout: std::time::Duration::from_secs(30),
+        seed: a.seed,
+    };
+    let report = hil_sim::intruder::run(&cfg).map_err(|e| e.to_string())?;
+    println!(
+        "{}",
+        serde_json::to_string(&report).map_err(|e| e.to_string())?
+    );
+    Ok(())
+}
+
 fn replay(a: ReplayArgs) -> Result<(), String> {
     let log = read_log(&a.log).map_err(|e| e.to_string())?;
+    let key_path = a.fleet_key_file.clone().unwrap_or_else(|| {
+        a.log
+            .parent()
+            .unwrap_or(std::path::Path::new("."))
+            .join(sil::FLEET_KEY_FILE)
+    });
+    let key = std::fs::read_to_string(&key_path)
+        .map(|text| FleetKeyHex(text.trim().to_owned()))
+        .map_err(|e| format!("fleet key {}: {e}", key_path.display()))?;
     let agents: Vec<u16> = match a.agent {
         Some(id) => vec![id],
         None => (0..log.header.agents.len() as u16).collect(),
     };
     let mut reports = Vec::new();
     for id in agents {
-        match sil::replay::replay(&log, id) {
+        match sil::replay::replay(&log, id, &key) {
             Ok(r) => reports.push(r),
             // An agent killed before its first decision has nothing to replay.
             Err(sil::replay::ReplayError::NoDecisions(_)) if a.agent.is_none() => {}

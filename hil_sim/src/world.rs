@@ -19,7 +19,7 @@ use firmware_agent::map::Map;
 use firmware_agent::observation::Location;
 use firmware_agent::strategy::{Context, MessageContext, Perception, Strategy, WAIT_S};
 use nalgebra::Point2;
-use proto::{AgentId, Body, Envelope, MAX_ENCODED_LEN, MONITOR_ID, Message, NodeId};
+use proto::{AgentId, Body, Envelope, FleetKey, MAX_ENCODED_LEN, MONITOR_ID, Message, NodeId};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
@@ -617,15 +617,17 @@ impl<'m> World<'m> {
             envelope: Envelope {
                 fleet: 0,
                 sender: sender_id,
+                boot: 1,
                 seq: *seq,
                 time_s: self.t,
             },
             body: body.clone(),
         };
         let receivers = self.live_receivers(sender);
-        let decoded = proto::encode(&msg, &mut self.wire[..])
+        let key = world_key();
+        let decoded = proto::encode(&msg, key, &mut self.wire[..])
             .ok()
-            .and_then(|b| proto::decode(b).ok());
+            .and_then(|b| proto::decode(b, key).ok());
         let Some(msg) = decoded else {
             // A body the codec refuses (e.g. a NaN time) never leaves the robot.
             self.sent += receivers as u64;
@@ -789,4 +791,13 @@ impl<'m> World<'m> {
             sim_s: self.t,
         }
     }
+}
+
+/// The key the in-process world tags its messages with: no one else is on
+/// its radio, so it need not be secret, only the same for every robot.
+fn world_key() -> &'static FleetKey {
+    static KEY: std::sync::OnceLock<FleetKey> = std::sync::OnceLock::new();
+    KEY.get_or_init(|| {
+        FleetKey::new(b"hil_sim in-process world radio..").expect("a 32-byte key is valid")
+    })
 }

@@ -1,66 +1,66 @@
-//! Encoding and decoding: postcard with a CRC32 trailer, into and out of
-//! caller-owned buffers.
+//! Encoding and decoding: postcard with an authentication tag, into and out
+//! of caller-owned buffers.
 //!
-//! A frame is `[PROTOCOL_VERSION] [Envelope] [Body] [CRC32, little endian]`,
-//! the CRC (CRC-32/ISCSI, as `postcard::to_slice_crc32` writes it) covering
-//! everything before it. Decoding checks the CRC itself, before parsing, so a
-//! corrupted frame is reported as [`DecodeError::BadCrc`] and an intact frame
-//! from another protocol version as [`DecodeError::UnsupportedVersion`], even
-//! when that version lays out its fields differently. The version byte and the
-//! CRC trailer are the part of the format that must never change.
+//! A frame is `[PROTOCOL_VERSION] [Envelope] [Body] [tag]`, the tag
+//! ([`TAG_LEN`] bytes, see [`auth`](crate::auth)) an HMAC-SHA256 under the
+//! fleet's key over everything before it. Decoding checks the tag first, in
+//! constant time and before parsing anything, so a frame that was corrupted,
+//! forged, or made under another fleet's key is [`DecodeError::BadTag`]
+//! whatever its content, and only an authentic frame reaches the parser. An
+//! authentic frame of another protocol version is
+//! [`DecodeError::UnsupportedVersion`], even when that version lays out its
+//! fields differently. The version byte and the tag trailer are the part of
+//! the format that must never change.
 //!
 //! Radio input is untrusted: [`decode`] turns any byte string into a message
 //! or a typed error, never a panic. A truncated frame is always an error: its
-//! CRC almost surely fails, and if it happens to match, the payload is a strict
-//! prefix of a valid encoding, which postcard cannot finish parsing.
+//! tag fails, and even under a correct tag the payload is a strict prefix of a
+//! valid encoding, which postcard cannot finish parsing.
 //!
 //! Maximum frame sizes (bytes, all included), checked by the tests:
 //!
 //! | body | max frame |
 //! |---|---|
-//! | `Visit` | 38 |
-//! | `Intent` | 41 |
-//! | `Idleness` (256 values) | 1059 |
-//! | `TaskRequest`, `Bid` | 34 |
-//! | `AttritionNotice` | 30 |
-//! | `State` | 41 |
-//! | `BeliefDigest` (256 values) | 2080 |
-//! | `Pose` | 39 |
-//! | `Goal` | 38 |
-//! | `Clock` | 35 |
-//! | `Sensed` (256 nodes, 32 peers) | 3390 |
-//! | `Decision` (32 senders) | 212 |
-//! | any ([`MAX_ENCODED_LEN`]) | 3390 |
+//! | `Visit` | 55 |
+//! | `Intent` | 58 |
+//! | `Idleness` (256 values) | 1076 |
+//! | `TaskRequest`, `Bid` | 51 |
+//! | `AttritionNotice` | 47 |
+//! | `State` | 58 |
+//! | `BeliefDigest` (256 values) | 2097 |
+//! | `Pose` | 56 |
+//! | `Goal` | 55 |
+//! | `Clock` | 52 |
+//! | `Sensed` (256 nodes, 32 peers) | 3407 |
+//! | `Decision` (32 senders) | 229 |
+//! | any ([`MAX_ENCODED_LEN`]) | 3407 |
 //!
 //! An idleness vector of `n` values takes `4·n` bytes plus a length prefix.
 
 use core::fmt;
 
-use crc::{CRC_32_ISCSI, Crc};
 use postcard::experimental::max_size::MaxSize;
 
+use crate::auth::{FleetKey, TAG_LEN};
 use crate::message::{Envelope, Invalid, Message};
 
 /// The protocol version every frame starts with. Bump it whenever the layout
 /// of [`Envelope`] or [`Body`](crate::Body) changes (adding or reordering body
-/// variants included: the variant index is the tag on the wire).
-pub const PROTOCOL_VERSION: u8 = 2;
+/// variants included: the variant index is the tag on the wire) or the frame
+/// around them does. Version 3: the HMAC tag replaced the CRC32 trailer and
+/// the envelope gained the sender's boot count.
+pub const PROTOCOL_VERSION: u8 = 3;
 
-/// Bytes of the CRC32 trailer.
-pub const CRC_LEN: usize = 4;
-
-/// Most bytes the encoded envelope takes (21: varints for fleet, sender and
-/// sequence number, 8 for the time).
+/// Most bytes the encoded envelope takes (26: varints for fleet, sender,
+/// boot and sequence number, 8 for the time).
 pub const ENVELOPE_MAX_LEN: usize = Envelope::POSTCARD_MAX_SIZE;
 
-/// Most bytes a frame adds around its body: version, envelope and CRC (26).
-pub const FRAME_OVERHEAD: usize = 1 + ENVELOPE_MAX_LEN + CRC_LEN;
+/// Most bytes a frame adds around its body: version, envelope and tag (43).
+pub const FRAME_OVERHEAD: usize = 1 + ENVELOPE_MAX_LEN + TAG_LEN;
 
-/// Most bytes any encoded message takes (3390); a buffer this large always
+/// Most bytes any encoded message takes (3407); a buffer this large always
 /// suffices for [`encode`].
-pub const MAX_ENCODED_LEN: usize = 1 + Message::POSTCARD_MAX_SIZE + CRC_LEN;
-
-const CRC: Crc<u32> = Crc::<u32>::new(&CRC_32_ISCSI);
+pub const MAX_ENCODED_LEN: usize = 1 + Message::POSTCARD_MAX_SIZE + TAG_LEN;
 
 /// Why a message could not be encoded.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -76,9 +76,10 @@ pub enum EncodeError {
 pub enum DecodeError {
     /// Too short to be a frame, or the frame ends inside a field.
     Truncated,
-    /// The CRC does not match: the frame was corrupted.
-    BadCrc,
-    /// An intact frame of another protocol version.
+    /// The tag is not this fleet key's: the frame was corrupted, forged, or
+    /// made with another key.
+    BadTag,
+    /// An authentic frame of another protocol version.
     UnsupportedVersion { found: u8 },
     /// The bytes are not a message of this version (unknown body tag, bad
     /// varint, idleness vector over capacity, ...).
@@ -105,7 +106,9 @@ impl fmt::Display for DecodeError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
             DecodeError::Truncated => f.write_str("frame truncated"),
-            DecodeError::BadCrc => f.write_str("CRC mismatch: frame corrupted"),
+            DecodeError::BadTag => f.write_str(
+                "authentication tag mismatch: frame corrupted, forged or of another fleet key",
+            ),
             DecodeError::UnsupportedVersion { found } => {
                 write!(f, "protocol version {found}, expected {PROTOCOL_VERSION}")
             }
@@ -134,25 +137,37 @@ impl core::error::Error for DecodeError {
     }
 }
 
-/// Encodes `msg` into `buf` and returns the frame, a prefix of `buf`.
-pub fn encode<'a>(msg: &Message, buf: &'a mut [u8]) -> Result<&'a [u8], EncodeError> {
+/// Encodes `msg` into `buf`, tagged with `key`, and returns the frame, a
+/// prefix of `buf`.
+pub fn encode<'a>(
+    msg: &Message,
+    key: &FleetKey,
+    buf: &'a mut [u8],
+) -> Result<&'a [u8], EncodeError> {
     msg.validate().map_err(EncodeError::Invalid)?;
+    let room = buf
+        .len()
+        .checked_sub(TAG_LEN)
+        .ok_or(EncodeError::BufferTooSmall)?;
     // Running out of buffer is the only way postcard can fail on these types.
-    let frame = postcard::to_slice_crc32(&(PROTOCOL_VERSION, msg), buf, CRC.digest())
-        .map_err(|_| EncodeError::BufferTooSmall)?;
-    Ok(frame)
+    let len = postcard::to_slice(&(PROTOCOL_VERSION, msg), &mut buf[..room])
+        .map_err(|_| EncodeError::BufferTooSmall)?
+        .len();
+    let tag = key.tag(&buf[..len]);
+    buf[len..len + TAG_LEN].copy_from_slice(&tag);
+    Ok(&buf[..len + TAG_LEN])
 }
 
-/// Decodes one whole frame, as [`encode`] wrote it.
-pub fn decode(bytes: &[u8]) -> Result<Message, DecodeError> {
+/// Decodes one whole frame, as [`encode`] wrote it with the same `key`.
+pub fn decode(bytes: &[u8], key: &FleetKey) -> Result<Message, DecodeError> {
     let payload_len = bytes
         .len()
-        .checked_sub(CRC_LEN)
+        .checked_sub(TAG_LEN)
         .filter(|&n| n > 0)
         .ok_or(DecodeError::Truncated)?;
-    let (payload, trailer) = bytes.split_at(payload_len);
-    if CRC.checksum(payload).to_le_bytes() != trailer {
-        return Err(DecodeError::BadCrc);
+    let (payload, tag) = bytes.split_at(payload_len);
+    if !key.verify(payload, tag) {
+        return Err(DecodeError::BadTag);
     }
     let (&version, rest) = payload.split_first().ok_or(DecodeError::Truncated)?;
     if version != PROTOCOL_VERSION {
@@ -182,6 +197,7 @@ mod tests {
         let envelope = Envelope {
             fleet: u32::MAX,
             sender: AgentId::MAX,
+            boot: u32::MAX,
             seq: u32::MAX,
             time_s: 1.0e9,
         };
@@ -193,7 +209,7 @@ mod tests {
                     node: NodeId::MAX,
                     time_s: 1799.5,
                 }),
-                38,
+                55,
             ),
             (
                 m(Body::Intent {
@@ -201,7 +217,7 @@ mod tests {
                     next: NodeId::MAX - 1,
                     time_s: 0.25,
                 }),
-                41,
+                58,
             ),
             (
                 m(Body::Idleness {
@@ -209,23 +225,23 @@ mod tests {
                     idleness_s: full,
                     next: NodeId::MAX,
                 }),
-                1059,
+                1076,
             ),
             (
                 m(Body::TaskRequest {
                     node: NodeId::MAX,
                     bid: 999_999.0,
                 }),
-                34,
+                51,
             ),
             (
                 m(Body::Bid {
                     node: NodeId::MAX,
                     bid: 12.5,
                 }),
-                34,
+                51,
             ),
-            (m(Body::AttritionNotice { lost: AgentId::MAX }), 30),
+            (m(Body::AttritionNotice { lost: AgentId::MAX }), 47),
             (
                 m(Body::State {
                     x_m: 1.0,
@@ -233,14 +249,14 @@ mod tests {
                     from: NodeId::MAX,
                     next: NodeId::MAX,
                 }),
-                41,
+                58,
             ),
             (
                 m(Body::BeliefDigest {
                     first: NodeId::MAX - (MAX_IDLENESS_NODES as NodeId - 1),
                     last_visit_s: (0..MAX_IDLENESS_NODES).map(|i| i as f64).collect(),
                 }),
-                2080,
+                2097,
             ),
             (
                 m(Body::Pose {
@@ -248,7 +264,7 @@ mod tests {
                     y_m: -2.0,
                     heading_rad: 3.0,
                 }),
-                39,
+                56,
             ),
             (
                 m(Body::Goal {
@@ -256,9 +272,9 @@ mod tests {
                     x_m: 1.0,
                     y_m: 2.0,
                 }),
-                38,
+                55,
             ),
-            (m(Body::Clock { time_s: 1.0e9 }), 35),
+            (m(Body::Clock { time_s: 1.0e9 }), 52),
             (
                 m(Body::Sensed {
                     nodes: (0..MAX_SEEN_NODES)
@@ -277,7 +293,7 @@ mod tests {
                         })
                         .collect(),
                 }),
-                3390,
+                3407,
             ),
             (
                 m(Body::Decision {
@@ -289,7 +305,7 @@ mod tests {
                     heard: (0..MAX_FLEET).map(|_| u32::MAX).collect(),
                     gone: u32::MAX,
                 }),
-                212,
+                229,
             ),
         ]
     }
@@ -299,6 +315,7 @@ mod tests {
             envelope: Envelope {
                 fleet: 7,
                 sender: 3,
+                boot: 1,
                 seq: 42,
                 time_s: 300.0,
             },
@@ -310,27 +327,34 @@ mod tests {
         }
     }
 
-    /// A frame with any version and no validation, as a faulty or foreign
-    /// peer might send.
+    fn key() -> FleetKey {
+        FleetKey::new(&[0x5a; 32]).unwrap()
+    }
+
+    /// A frame with any version and no validation, as a faulty peer holding
+    /// the key might send.
     fn raw_frame<'a>(version: u8, msg: &Message, buf: &'a mut [u8]) -> &'a [u8] {
-        postcard::to_slice_crc32(&(version, msg), buf, CRC.digest()).unwrap()
+        let n = postcard::to_slice(&(version, msg), &mut buf[..])
+            .unwrap()
+            .len();
+        with_tag(buf, n)
     }
 
     #[test]
     fn constants_match_the_documentation() {
-        assert_eq!(ENVELOPE_MAX_LEN, 21);
-        assert_eq!(FRAME_OVERHEAD, 26);
-        assert_eq!(MAX_ENCODED_LEN, 3390);
+        assert_eq!(ENVELOPE_MAX_LEN, 26);
+        assert_eq!(FRAME_OVERHEAD, 43);
+        assert_eq!(MAX_ENCODED_LEN, 3407);
     }
 
     #[test]
     fn every_body_type_round_trips_at_its_documented_maximum() {
         let mut buf = [0u8; MAX_ENCODED_LEN];
         for (msg, max) in largest() {
-            let frame = encode(&msg, &mut buf).unwrap();
+            let frame = encode(&msg, &key(), &mut buf).unwrap();
             assert_eq!(frame.len(), max, "{:?}", msg.body);
             assert!(frame.len() <= MAX_ENCODED_LEN);
-            assert_eq!(decode(frame), Ok(msg));
+            assert_eq!(decode(frame, &key()), Ok(msg));
         }
     }
 
@@ -341,6 +365,7 @@ mod tests {
             envelope: Envelope {
                 fleet: 0,
                 sender: 0,
+                boot: 0,
                 seq: 0,
                 time_s: 0.0,
             },
@@ -350,28 +375,40 @@ mod tests {
                 next: 3,
             },
         };
-        let frame = encode(&msg, &mut buf).unwrap();
-        // version, 3 one-byte varints + f64, tag, first, len, 40 f32, next, CRC
-        assert_eq!(frame.len(), 1 + 3 + 8 + 1 + 1 + 1 + 160 + 1 + 4);
-        assert_eq!(decode(frame), Ok(msg));
+        let frame = encode(&msg, &key(), &mut buf).unwrap();
+        // version, 4 one-byte varints + f64, body tag, first, len, 40 f32,
+        // next, authentication tag
+        assert_eq!(frame.len(), 1 + 4 + 8 + 1 + 1 + 1 + 160 + 1 + TAG_LEN);
+        assert_eq!(decode(frame, &key()), Ok(msg));
     }
 
     #[test]
-    fn frame_is_postcards_crc32_format() {
+    fn frame_is_postcard_then_the_tag_of_it() {
         let mut buf = [0u8; MAX_ENCODED_LEN];
-        let frame = encode(&small(), &mut buf).unwrap();
+        let frame = encode(&small(), &key(), &mut buf).unwrap();
         assert_eq!(frame[0], PROTOCOL_VERSION);
-        let (v, m): (u8, Message) = postcard::from_bytes_crc32(frame, CRC.digest()).unwrap();
+        let (payload, tag) = frame.split_at(frame.len() - TAG_LEN);
+        let (v, m): (u8, Message) = postcard::from_bytes(payload).unwrap();
         assert_eq!((v, m), (PROTOCOL_VERSION, small()));
+        assert_eq!(tag, key().tag(payload));
+    }
+
+    #[test]
+    fn another_fleets_key_is_a_bad_tag() {
+        let mut buf = [0u8; MAX_ENCODED_LEN];
+        let frame = encode(&small(), &key(), &mut buf).unwrap();
+        let other = FleetKey::new(&[0x5b; 32]).unwrap();
+        assert_eq!(decode(frame, &other), Err(DecodeError::BadTag));
+        assert_eq!(decode(frame, &key()), Ok(small()));
     }
 
     #[test]
     fn wrong_version_is_rejected() {
         let mut buf = [0u8; MAX_ENCODED_LEN];
-        for version in [0, 1, 3, 255] {
+        for version in [0, 1, 2, 4, 255] {
             let frame = raw_frame(version, &small(), &mut buf);
             assert_eq!(
-                decode(frame),
+                decode(frame, &key()),
                 Err(DecodeError::UnsupportedVersion { found: version })
             );
         }
@@ -383,84 +420,78 @@ mod tests {
         let mut msg = small();
         msg.envelope.time_s = f64::NAN;
         assert_eq!(
-            encode(&msg, &mut buf),
+            encode(&msg, &key(), &mut buf),
             Err(EncodeError::Invalid(Invalid::NonFinite))
         );
         let frame = raw_frame(PROTOCOL_VERSION, &msg, &mut buf);
-        assert_eq!(decode(frame), Err(DecodeError::Invalid(Invalid::NonFinite)));
+        assert_eq!(
+            decode(frame, &key()),
+            Err(DecodeError::Invalid(Invalid::NonFinite))
+        );
         msg.envelope.time_s = 1.0;
         msg.body = Body::Visit {
             node: 1,
             time_s: f64::INFINITY,
         };
         let frame = raw_frame(PROTOCOL_VERSION, &msg, &mut buf);
-        assert_eq!(decode(frame), Err(DecodeError::Invalid(Invalid::NonFinite)));
+        assert_eq!(
+            decode(frame, &key()),
+            Err(DecodeError::Invalid(Invalid::NonFinite))
+        );
     }
 
     #[test]
     fn small_buffer_is_an_error() {
         let mut buf = [0u8; MAX_ENCODED_LEN];
-        let len = encode(&small(), &mut buf).unwrap().len();
+        let len = encode(&small(), &key(), &mut buf).unwrap().len();
         assert_eq!(
-            encode(&small(), &mut buf[..len - 1]),
+            encode(&small(), &key(), &mut buf[..len - 1]),
             Err(EncodeError::BufferTooSmall)
         );
-        assert!(encode(&small(), &mut buf[..len]).is_ok());
+        assert!(encode(&small(), &key(), &mut buf[..len]).is_ok());
     }
 
     #[test]
     fn every_truncation_and_bit_flip_is_rejected() {
         let mut buf = [0u8; MAX_ENCODED_LEN];
         for (msg, _) in largest().into_iter().chain([(small(), 0)]) {
-            let frame = encode(&msg, &mut buf).unwrap();
+            let frame = encode(&msg, &key(), &mut buf).unwrap();
             for len in 0..frame.len() {
-                assert!(decode(&frame[..len]).is_err(), "{len} of {}", frame.len());
+                assert!(
+                    decode(&frame[..len], &key()).is_err(),
+                    "{len} of {}",
+                    frame.len()
+                );
             }
             let mut copy = [0u8; MAX_ENCODED_LEN];
             let copy = &mut copy[..frame.len()];
             for bit in 0..frame.len() * 8 {
                 copy.copy_from_slice(frame);
                 copy[bit / 8] ^= 1 << (bit % 8);
-                assert_eq!(decode(copy), Err(DecodeError::BadCrc), "bit {bit}");
+                assert_eq!(decode(copy, &key()), Err(DecodeError::BadTag), "bit {bit}");
             }
         }
     }
 
     #[test]
     fn trailing_bytes_and_unknown_tags_are_rejected() {
-        // A valid message followed by a stray byte, under a valid CRC.
+        // A valid message followed by a stray byte, under a valid tag.
         let mut buf = [0u8; MAX_ENCODED_LEN];
         let frame = raw_frame(PROTOCOL_VERSION, &small(), &mut buf);
         let mut payload = [0u8; 64];
-        let n = frame.len() - CRC_LEN;
+        let n = frame.len() - TAG_LEN;
         payload[..n].copy_from_slice(&frame[..n]);
         payload[n] = 0;
-        let frame = with_crc(&mut payload, n + 1);
-        assert_eq!(decode(frame), Err(DecodeError::TrailingBytes));
+        let frame = with_tag(&mut payload, n + 1);
+        assert_eq!(decode(frame, &key()), Err(DecodeError::TrailingBytes));
 
-        // Body tag 13 does not exist: version, envelope (three zero varints and
-        // a zero f64), tag.
-        let mut payload = [
-            PROTOCOL_VERSION,
-            0,
-            0,
-            0,
-            0,
-            0,
-            0,
-            0,
-            0,
-            0,
-            0,
-            0,
-            13,
-            0,
-            0,
-            0,
-            0,
-        ];
+        // Body tag 13 does not exist: version, envelope (four zero varints and
+        // a zero f64), body tag.
+        let mut payload = [0u8; 14 + TAG_LEN];
+        payload[0] = PROTOCOL_VERSION;
+        payload[13] = 13;
         assert_eq!(
-            decode(with_crc(&mut payload, 13)),
+            decode(with_tag(&mut payload, 14), &key()),
             Err(DecodeError::Malformed)
         );
     }
@@ -483,6 +514,7 @@ mod tests {
             0,
             0,
             0,
+            0,
             2,
             0,
             0x81,
@@ -491,7 +523,7 @@ mod tests {
         payload[..head.len()].copy_from_slice(&head);
         let n = head.len() + 257 * 4 + 1;
         assert_eq!(
-            decode(with_crc(&mut payload, n)),
+            decode(with_tag(&mut payload, n), &key()),
             Err(DecodeError::Malformed)
         );
     }
@@ -501,13 +533,13 @@ mod tests {
         use core::fmt::Write;
         let mut s = heapless::String::<128>::new();
         write!(s, "{}", DecodeError::UnsupportedVersion { found: 9 }).unwrap();
-        assert_eq!(s, "protocol version 9, expected 2");
+        assert_eq!(s, "protocol version 9, expected 3");
     }
 
-    /// Appends the CRC of `buf[..n]` and returns the frame.
-    fn with_crc(buf: &mut [u8], n: usize) -> &[u8] {
-        let crc = CRC.checksum(&buf[..n]).to_le_bytes();
-        buf[n..n + CRC_LEN].copy_from_slice(&crc);
-        &buf[..n + CRC_LEN]
+    /// Appends the tag of `buf[..n]` and returns the frame.
+    fn with_tag(buf: &mut [u8], n: usize) -> &[u8] {
+        let tag = key().tag(&buf[..n]);
+        buf[n..n + TAG_LEN].copy_from_slice(&tag);
+        &buf[..n + TAG_LEN]
     }
 }

@@ -4,18 +4,21 @@
 //! It is `no_std` and allocation-free so that the same types and the same
 //! bytes work on a robot's microcontroller and in the desktop simulator: a
 //! message is a plain value ([`Message`] = [`Envelope`] + [`Body`]) and the
-//! codec writes it into a buffer the caller owns ([`encode`], [`decode`]).
+//! codec writes it into a buffer the caller owns ([`encode`], [`decode`]),
+//! authenticated under the fleet's key ([`FleetKey`]; see [`auth`]).
 //!
 //! Units are SI everywhere: times and idleness in seconds, costs in metres.
 #![no_std]
 
+pub mod auth;
 mod codec;
 pub mod keys;
 mod message;
 
+pub use auth::{FleetKey, KeyError, ReplayWindow, Replayed, TAG_LEN};
 pub use codec::{
-    CRC_LEN, DecodeError, ENVELOPE_MAX_LEN, EncodeError, FRAME_OVERHEAD, MAX_ENCODED_LEN,
-    PROTOCOL_VERSION, decode, encode,
+    DecodeError, ENVELOPE_MAX_LEN, EncodeError, FRAME_OVERHEAD, MAX_ENCODED_LEN, PROTOCOL_VERSION,
+    decode, encode,
 };
 pub use message::{
     Body, Envelope, IdlenessVec, Invalid, LastVisitVec, MAX_FLEET, MAX_IDLENESS_NODES,

@@ -63,8 +63,12 @@ pub struct Envelope {
     pub fleet: FleetId,
     /// The sending agent ([`MONITOR_ID`](crate::MONITOR_ID) for the world).
     pub sender: AgentId,
-    /// Per-sender sequence number, incremented for every message sent, so a
-    /// receiver can count losses and drop duplicates.
+    /// How many times the sender has started: it keeps the count across
+    /// restarts, so after one its sequence numbers start again without
+    /// looking like replays ([`ReplayWindow`](crate::ReplayWindow)).
+    pub boot: u32,
+    /// Per-sender sequence number within a boot, incremented for every
+    /// message sent, so a receiver can count losses and refuse replays.
     pub seq: u32,
     /// When it was sent, in seconds of fleet time.
     pub time_s: f64,
@@ -266,6 +270,7 @@ mod tests {
             envelope: Envelope {
                 fleet: 1,
                 sender: 2,
+                boot: 1,
                 seq: 3,
                 time_s: 4.0,
             },

@@ -1,15 +1,24 @@
 //! Property tests: the codec round-trips any valid message and turns any other
-//! byte string into an error, never a panic.
+//! byte string into an error, never a panic; only the fleet key's tag opens a
+//! frame.
 
-use crc::{CRC_32_ISCSI, Crc};
 use proptest::prelude::*;
 use proto::{
-    Body, CRC_LEN, DecodeError, Envelope, IdlenessVec, LastVisitVec, MAX_ENCODED_LEN, MAX_FLEET,
+    Body, DecodeError, Envelope, FleetKey, IdlenessVec, LastVisitVec, MAX_ENCODED_LEN, MAX_FLEET,
     MAX_IDLENESS_NODES, MAX_SEEN_NODES, Message, NodeId, PROTOCOL_VERSION, SeenNode, SeenPeer,
     decode, encode,
 };
 
-const CRC: Crc<u32> = Crc::<u32>::new(&CRC_32_ISCSI);
+fn key() -> FleetKey {
+    FleetKey::new(b"property-test fleet key, 32 byte").unwrap()
+}
+
+/// `payload` followed by its tag under [`key`].
+fn sealed(payload: &[u8]) -> Vec<u8> {
+    let mut frame = payload.to_vec();
+    frame.extend_from_slice(&key().tag(payload));
+    frame
+}
 
 fn time() -> impl Strategy<Value = f64> {
     prop_oneof![Just(0.0), -1.0e12..1.0e12f64]
@@ -20,14 +29,20 @@ fn cost() -> impl Strategy<Value = f32> {
 }
 
 fn envelope() -> impl Strategy<Value = Envelope> {
-    (any::<u32>(), any::<u16>(), any::<u32>(), time()).prop_map(|(fleet, sender, seq, time_s)| {
-        Envelope {
+    (
+        any::<u32>(),
+        any::<u16>(),
+        any::<u32>(),
+        any::<u32>(),
+        time(),
+    )
+        .prop_map(|(fleet, sender, boot, seq, time_s)| Envelope {
             fleet,
             sender,
+            boot,
             seq,
             time_s,
-        }
-    })
+        })
 }
 
 fn idleness() -> impl Strategy<Value = Body> {
@@ -135,7 +150,7 @@ fn message() -> impl Strategy<Value = Message> {
 /// `msg` encoded, with its length.
 fn encoded(msg: &Message) -> ([u8; MAX_ENCODED_LEN], usize) {
     let mut buf = [0u8; MAX_ENCODED_LEN];
-    let len = encode(msg, &mut buf).unwrap().len();
+    let len = encode(msg, &key(), &mut buf).unwrap().len();
     (buf, len)
 }
 
@@ -144,34 +159,42 @@ proptest! {
     fn valid_messages_round_trip(msg in message()) {
         let (buf, len) = encoded(&msg);
         prop_assert!(len <= MAX_ENCODED_LEN);
-        prop_assert_eq!(decode(&buf[..len]), Ok(msg));
+        prop_assert_eq!(decode(&buf[..len], &key()), Ok(msg));
     }
 
     #[test]
     fn random_bytes_never_panic(bytes in prop::collection::vec(any::<u8>(), 0..2 * MAX_ENCODED_LEN)) {
-        let _ = decode(&bytes);
+        let _ = decode(&bytes, &key());
     }
 
-    /// Random bodies behind the right version byte and a matching CRC, so
-    /// they get past the CRC check into the parser.
+    /// Random bodies behind the right version byte and a valid tag, so they
+    /// get past the tag check into the parser.
     #[test]
-    fn random_payloads_with_valid_crc_never_panic(
+    fn random_payloads_with_valid_tag_never_panic(
         bytes in prop::collection::vec(any::<u8>(), 0..2 * MAX_ENCODED_LEN)
     ) {
-        let mut frame = Vec::with_capacity(bytes.len() + 1 + CRC_LEN);
-        frame.push(PROTOCOL_VERSION);
-        frame.extend_from_slice(&bytes);
-        frame.extend_from_slice(&CRC.checksum(&frame).to_le_bytes());
-        if let Ok(msg) = decode(&frame) {
+        let mut payload = vec![PROTOCOL_VERSION];
+        payload.extend_from_slice(&bytes);
+        if let Ok(msg) = decode(&sealed(&payload), &key()) {
             prop_assert_eq!(msg.validate(), Ok(()));
         }
+    }
+
+    /// A frame made under any other key is refused before it is parsed.
+    #[test]
+    fn other_keys_are_refused(msg in message(), secret in prop::collection::vec(any::<u8>(), 16..=64)) {
+        let other = FleetKey::new(&secret).unwrap();
+        prop_assume!(other.tag(b"probe") != key().tag(b"probe"));
+        let mut buf = [0u8; MAX_ENCODED_LEN];
+        let frame = encode(&msg, &other, &mut buf).unwrap();
+        prop_assert_eq!(decode(frame, &key()), Err(DecodeError::BadTag));
     }
 
     #[test]
     fn truncations_are_rejected(msg in message(), cut in any::<prop::sample::Index>()) {
         let (buf, len) = encoded(&msg);
         let cut = cut.index(len);
-        prop_assert!(decode(&buf[..cut]).is_err());
+        prop_assert!(decode(&buf[..cut], &key()).is_err());
     }
 
     #[test]
@@ -179,14 +202,17 @@ proptest! {
         let (mut buf, len) = encoded(&msg);
         let bit = bit.index(len * 8);
         buf[bit / 8] ^= 1 << (bit % 8);
-        prop_assert_eq!(decode(&buf[..len]), Err(DecodeError::BadCrc));
+        prop_assert_eq!(decode(&buf[..len], &key()), Err(DecodeError::BadTag));
     }
 
     #[test]
     fn wrong_version_is_rejected(msg in message(), version in any::<u8>()) {
         prop_assume!(version != PROTOCOL_VERSION);
         let mut buf = [0u8; MAX_ENCODED_LEN];
-        let frame = postcard::to_slice_crc32(&(version, &msg), &mut buf, CRC.digest()).unwrap();
-        prop_assert_eq!(decode(frame), Err(DecodeError::UnsupportedVersion { found: version }));
+        let payload = postcard::to_slice(&(version, &msg), &mut buf).unwrap();
+        prop_assert_eq!(
+            decode(&sealed(payload), &key()),
+            Err(DecodeError::UnsupportedVersion { found: version })
+        );
     }
 }

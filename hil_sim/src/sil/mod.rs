@@ -17,6 +17,10 @@
 //! each receiver (the agents' `fault_injection`, seeded per run, Bernoulli or
 //! bursty as the scenario says). Every frame on the fleet's keys is recorded
 //! ([`record`]) for `hil-sim replay` ([`replay`]).
+//!
+//! Every frame is authenticated with a fleet key made afresh for each run
+//! ([`fresh_fleet_key`]); it is written to `fleet.key` in the run directory
+//! (owner-only) for replays, and left out of the run log's configurations.
 
 pub mod fleet;
 pub mod record;
@@ -28,14 +32,14 @@ use std::sync::{Arc, Mutex, mpsc};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use firmware_agent::agent::ClockSource;
-use firmware_agent::config::{AgentConfig, FaultInjection};
+use firmware_agent::config::{AgentConfig, FaultInjection, FleetKeyHex};
 use firmware_agent::link::{LinkSettings, zenoh_config};
 use firmware_agent::map::Map;
 use nalgebra::Point2;
 use proto::keys::{Key, RobotTopic, Wildcard};
 use proto::{
-    AgentId, Body, Envelope, FleetId, MAX_ENCODED_LEN, MAX_FLEET, MONITOR_ID, Message, NodeId,
-    SeenNode, SeenPeer,
+    AgentId, Body, Envelope, FleetId, FleetKey, MAX_ENCODED_LEN, MAX_FLEET, MONITOR_ID, Message,
+    NodeId, SeenNode, SeenPeer,
 };
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -71,6 +75,8 @@ pub struct SilConfig {
     /// The harness listens here; agent `i` on `base_port + 1 + i`.
     pub base_port: u16,
     pub fleet: FleetId,
+    /// The key every frame of the run is authenticated with.
+    pub fleet_key: FleetKeyHex,
     /// Liveliness lease of every session, milliseconds of wall time.
     pub lease_ms: u64,
     /// Simulation step, seconds.
@@ -96,6 +102,7 @@ impl SilConfig {
             out_dir,
             base_port: 17447,
             fleet: 1,
+            fleet_key: fresh_fleet_key(),
             lease_ms: 1000,
             step_s: 0.1,
             pose_hz: 10.0,
@@ -105,6 +112,37 @@ impl SilConfig {
             startup_timeout: Duration::from_secs(60),
         }
     }
+}
+
+/// A new fleet key: SHA-256 over the clock, the process and a counter. It
+/// only needs to differ between runs and be unknown to a test's intruder; a
+/// real fleet's key comes from a proper random source
+/// (`openssl rand -hex 32`, docs/deployment.md).
+pub fn fresh_fleet_key() -> FleetKeyHex {
+    use sha2::Digest;
+    static COUNTER: AtomicU64 = AtomicU64::new(0);
+    let mut h = sha2::Sha256::new();
+    h.update(unix_ns().to_le_bytes());
+    h.update(std::process::id().to_le_bytes());
+    h.update(COUNTER.fetch_add(1, Ordering::Relaxed).to_le_bytes());
+    h.update(format!("{:?}", Instant::now()).as_bytes());
+    FleetKeyHex(hex::encode(h.finalize()))
+}
+
+/// Name of the key file in a SIL run directory.
+pub const FLEET_KEY_FILE: &str = "fleet.key";
+
+/// Writes the run's key to `path`, readable by its owner only.
+fn write_key_file(path: &std::path::Path, key: &FleetKeyHex) -> std::io::Result<()> {
+    use std::io::Write;
+    use std::os::unix::fs::OpenOptionsExt;
+    let mut f = std::fs::OpenOptions::new()
+        .write(true)
+        .create(true)
+        .truncate(true)
+        .mode(0o600)
+        .open(path)?;
+    writeln!(f, "{}", key.0)
 }
 
 /// Distance within which a robot's true position counts as a visit,
@@ -212,6 +250,8 @@ pub enum SilError {
     },
     #[error("freeze of agent {0}: there is no such agent")]
     FreezeAgent(AgentId),
+    #[error("fleet key: {0}")]
+    FleetKey(proto::KeyError),
 }
 
 fn io(what: impl Into<String>) -> impl FnOnce(std::io::Error) -> SilError {
@@ -224,6 +264,7 @@ type Goal = (NodeId, Point2<f32>);
 
 /// State shared with Zenoh's callbacks.
 struct Shared {
+    key: FleetKey,
     sim_bits: AtomicU64,
     goals: Mutex<Vec<Option<Goal>>>,
     telemetry: Mutex<Vec<Option<serde_json::Value>>>,
@@ -288,6 +329,10 @@ pub fn run(cfg: &SilConfig) -> Result<SilOutput, SilError> {
     std::fs::create_dir_all(&cfg.out_dir)
         .map_err(io(format!("create {}", cfg.out_dir.display())))?;
 
+    let key = cfg.fleet_key.key().map_err(SilError::FleetKey)?;
+    let key_path = cfg.out_dir.join(FLEET_KEY_FILE);
+    write_key_file(&key_path, &cfg.fleet_key)
+        .map_err(io(format!("write {}", key_path.display())))?;
     let configs = agent_configs(cfg, &plan.origins);
     let log_path = cfg.out_dir.join("run.log");
     let recorder = Recorder::create(
@@ -296,13 +341,14 @@ pub fn run(cfg: &SilConfig) -> Result<SilOutput, SilError> {
             version: LOG_VERSION,
             fleet: cfg.fleet,
             scenario: serde_json::to_value(sc).unwrap_or_default(),
-            agents: configs.clone(),
+            agents: configs.iter().map(AgentConfig::redacted).collect(),
         },
     )
     .map_err(io(format!("create {}", log_path.display())))?;
 
     let n = sc.agents;
     let shared = Arc::new(Shared {
+        key: key.clone(),
         sim_bits: AtomicU64::new(0f64.to_bits()),
         goals: Mutex::new(vec![None; n]),
         telemetry: Mutex::new(vec![None; n]),
@@ -317,6 +363,7 @@ pub fn run(cfg: &SilConfig) -> Result<SilOutput, SilError> {
         listen: vec![format!("tcp/127.0.0.1:{}", cfg.base_port)],
         connect: Vec::new(),
         lease_ms: cfg.lease_ms,
+        ..LinkSettings::default()
     };
     let zconf = zenoh_config(&settings).map_err(|e| SilError::Zenoh(e.to_string()))?;
     let session = zenoh::open(zconf)
@@ -423,19 +470,23 @@ pub fn run(cfg: &SilConfig) -> Result<SilOutput, SilError> {
         })
         .collect();
 
-    let publish = |key: Key, body: Body, sender: AgentId, seq: u32, t: f64, buf: &mut [u8]| {
+    // The harness's own boot count: a second harness on the same fleet (a
+    // rerun) starts above this one's, so its frames are not taken as replays.
+    let boot = firmware_agent::boot::from_clock();
+    let publish = |to: Key, body: Body, sender: AgentId, seq: u32, t: f64, buf: &mut [u8]| {
         let msg = Message {
             envelope: Envelope {
                 fleet: fleet_id,
                 sender,
+                boot,
                 seq,
                 time_s: t,
             },
             body,
         };
-        if let Ok(frame) = proto::encode(&msg, buf) {
+        if let Ok(frame) = proto::encode(&msg, &key, buf) {
             let _ = session
-                .put(key.to_key_string().as_str(), frame.to_vec())
+                .put(to.to_key_string().as_str(), frame.to_vec())
                 .wait();
         }
     };
@@ -673,6 +724,13 @@ fn agent_configs(cfg: &SilConfig, origins: &[NodeId]) -> Vec<AgentConfig> {
                 fleet: cfg.fleet,
                 agent: i as AgentId,
                 fleet_size: sc.agents,
+                fleet_key: cfg.fleet_key.clone(),
+                boot_file: Some(
+                    cfg.out_dir
+                        .join(format!("agent-{i}.boot"))
+                        .display()
+                        .to_string(),
+                ),
                 map: sc.map.clone(),
                 strategy: sc.strategy.name().to_string(),
                 model: sc.model.clone(),
@@ -681,6 +739,7 @@ fn agent_configs(cfg: &SilConfig, origins: &[NodeId]) -> Vec<AgentConfig> {
                     listen: vec![format!("tcp/127.0.0.1:{}", port(i))],
                     connect,
                     lease_ms: cfg.lease_ms,
+                    ..LinkSettings::default()
                 },
                 obs_radius_m: sc.obs_radius_m.is_finite().then_some(sc.obs_radius_m),
                 telemetry_hz: 1.0,
@@ -694,6 +753,7 @@ fn agent_configs(cfg: &SilConfig, origins: &[NodeId]) -> Vec<AgentConfig> {
                     FaultInjection {
                         loss: loss.clone(),
                         seed: derive_seed(sc.seed, 300),
+                        windows: Vec::new(),
                     }
                 }),
             }
@@ -741,7 +801,7 @@ fn on_frame(sh: &Shared, tx: &mpsc::Sender<Record>, sample: &zenoh::sample::Samp
             if let Ok(Message {
                 body: Body::Goal { node, x_m, y_m },
                 ..
-            }) = proto::decode(&bytes)
+            }) = proto::decode(&bytes, &sh.key)
                 && let Ok(mut g) = sh.goals.lock()
                 && let Some(slot) = g.get_mut(usize::from(id))
             {

@@ -18,6 +18,7 @@
 use std::collections::{BTreeMap, HashMap};
 
 use firmware_agent::agent::Agent;
+use firmware_agent::config::FleetKeyHex;
 use proto::keys::{AgentTopic, Key, RobotTopic};
 use proto::{AgentId, Body, NodeId};
 use serde::Serialize;
@@ -92,15 +93,25 @@ struct Recorded {
     gone: u32,
 }
 
-/// Replays agent `agent` of `log`.
-pub fn replay(log: &Log, agent: AgentId) -> Result<ReplayReport, ReplayError> {
-    let config = log
+/// Replays agent `agent` of `log`, whose frames are authenticated with
+/// `key` (the log's configurations have it redacted).
+pub fn replay(log: &Log, agent: AgentId, key: &FleetKeyHex) -> Result<ReplayReport, ReplayError> {
+    let mut config = log
         .header
         .agents
         .get(usize::from(agent))
-        .ok_or(ReplayError::NoAgent(agent, log.header.agents.len()))?;
+        .ok_or(ReplayError::NoAgent(agent, log.header.agents.len()))?
+        .clone();
+    config.fleet_key = key.clone();
+    let fleet_key = key.key().map_err(|e| ReplayError::Config {
+        agent,
+        source: firmware_agent::config::ConfigError::Field {
+            field: "fleet_key",
+            problem: e.to_string(),
+        },
+    })?;
     let setup = config
-        .setup()
+        .setup_with_boot(0)
         .map_err(|source| ReplayError::Config { agent, source })?;
     let mut live = Agent::new(setup).map_err(|source| ReplayError::Setup { agent, source })?;
 
@@ -113,7 +124,7 @@ pub fn replay(log: &Log, agent: AgentId) -> Result<ReplayReport, ReplayError> {
     let mut senses: HashMap<u32, &[u8]> = HashMap::new();
     let mut decisions = Vec::new();
     for f in &log.frames {
-        let Ok(msg) = proto::decode(&f.bytes) else {
+        let Ok(msg) = proto::decode(&f.bytes, &fleet_key) else {
             continue;
         };
         let seq = msg.envelope.seq;
