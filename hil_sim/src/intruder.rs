@@ -130,13 +130,25 @@ pub fn run(cfg: &IntruderConfig) -> Result<IntruderReport, IntruderError> {
     let zerr = |e: zenoh::Error| IntruderError::Zenoh(e.to_string());
     let zconf = zenoh_config(&settings).map_err(|e| IntruderError::Zenoh(e.to_string()))?;
     let session = zenoh::open(zconf).wait().map_err(zerr)?;
+    let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
+    let mut own_secret = [0u8; 32];
+    rng.fill(&mut own_secret);
+    let forger = FleetKey::new(&own_secret).map_err(|e| IntruderError::Config(e.to_string()))?;
     let heard = Arc::new(Mutex::new(Heard::default()));
     let h = heard.clone();
+    let mine = forger.clone();
     let _sub = session
         .declare_subscriber(Wildcard::All.to_key_string(cfg.fleet).as_str())
         .callback(move |sample| {
             let key = sample.key_expr().as_str().to_string();
             let bytes = sample.payload().to_bytes().to_vec();
+            // Zenoh hands a session its own publications too: skip the
+            // intruder's forgeries (its far-ahead clock would end the attack).
+            if let Some(split) = bytes.len().checked_sub(TAG_LEN)
+                && mine.verify(&bytes[..split], &bytes[split..])
+            {
+                return;
+            }
             let Ok(mut h) = h.lock() else { return };
             match Key::parse(&key) {
                 Some(Key::Clock { .. }) => {
@@ -166,10 +178,6 @@ pub fn run(cfg: &IntruderConfig) -> Result<IntruderReport, IntruderError> {
         .wait()
         .map_err(zerr)?;
 
-    let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
-    let mut own_secret = [0u8; 32];
-    rng.fill(&mut own_secret);
-    let forger = FleetKey::new(&own_secret).map_err(|e| IntruderError::Config(e.to_string()))?;
     let mut report = IntruderReport {
         on_agent_keys: vec![0; cfg.agents],
         on_robot_keys: vec![0; cfg.agents],

@@ -1,0 +1,158 @@
+//! End to end, an intruder on the fleet's network: six real agents over
+//! Zenoh on loopback run the same scenario twice, the second time with a
+//! `hil-sim intruder` process connected to every one of them, publishing
+//! forged visits and digests (every node "just visited"), forged clock ticks
+//! and poses, replays of genuine frames it captured, and floods of random
+//! bytes. The fleet's idleness must stay within 10 % of the clean run, and
+//! every agent must have refused every attack frame it received.
+
+use std::process::{Command, Stdio};
+
+use tests::binaries;
+
+const SCENARIO: [&str; 12] = [
+    "--strategy",
+    "magec",
+    "--duration",
+    "600",
+    "--attrition",
+    "none",
+    "--comms",
+    "1.0",
+    "--seed",
+    "0",
+    "--speedup",
+    "20",
+];
+const AGENTS: usize = 6;
+
+fn sil(bin: &std::path::Path, dir: &std::path::Path, port: u16) -> Command {
+    let mut cmd = Command::new(bin.join("hil-sim"));
+    cmd.arg("sil")
+        .args(SCENARIO)
+        .args(["--base-port", &port.to_string(), "--json"])
+        .arg("--agent-bin")
+        .arg(bin.join("firmware-agent"))
+        .arg("--run-dir")
+        .arg(dir.join("run"))
+        .arg("--out")
+        .arg(dir.join("out"));
+    cmd
+}
+
+fn json(out: std::process::Output, what: &str) -> serde_json::Value {
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{what} failed: {}\n{stdout}\n{}",
+        out.status,
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_str(&stdout)
+        .unwrap_or_else(|e| panic!("{what} printed no JSON ({e}): {stdout}"))
+}
+
+fn counter(agent: &serde_json::Value, name: &str) -> u64 {
+    agent["telemetry"][name]
+        .as_u64()
+        .unwrap_or_else(|| panic!("no {name} in {agent:#}"))
+}
+
+#[test]
+fn an_intruder_without_the_key_changes_nothing_and_every_attack_is_refused() {
+    let bin = binaries();
+    let root = std::env::temp_dir().join(format!("magec-e2e-intruder-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&root);
+    // Ports of these runs only, away from the other SIL tests' ranges.
+    let port = 41_000 + (std::process::id() % 9_000) as u16;
+
+    let clean = json(
+        sil(&bin, &root.join("clean"), port).output().unwrap(),
+        "clean run",
+    );
+
+    let attacked_port = port + 10;
+    let run = sil(&bin, &root.join("attacked"), attacked_port)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut intruder = Command::new(bin.join("hil-sim"));
+    intruder.arg("intruder").args([
+        "--agents",
+        &AGENTS.to_string(),
+        "--from",
+        "20",
+        "--until",
+        "560",
+        "--period",
+        "2",
+        "--flood",
+        "6",
+        "--seed",
+        "7",
+    ]);
+    for p in attacked_port..=attacked_port + AGENTS as u16 {
+        intruder.args(["--connect", &format!("tcp/127.0.0.1:{p}")]);
+    }
+    let report = json(intruder.output().unwrap(), "intruder");
+    let attacked = json(run.wait_with_output().unwrap(), "attacked run");
+
+    // The intruder did attack, with every kind of frame.
+    eprintln!("intruder: {report}");
+    let rounds = report["rounds"].as_u64().unwrap();
+    assert!(rounds >= 200, "{report}");
+    for kind in ["forged", "replayed", "malformed"] {
+        assert!(report[kind].as_u64().unwrap() >= rounds, "{kind}: {report}");
+    }
+    let report: hil_sim::intruder::IntruderReport = serde_json::from_value(report).unwrap();
+
+    // Nothing crashed, and nothing was refused in the clean run.
+    for run in [&clean, &attacked] {
+        assert_eq!(run["crashes"], 0, "{:#}", run["agents_report"]);
+    }
+    for a in clean["agents_report"].as_array().unwrap() {
+        assert_eq!(counter(a, "msgs_rejected"), 0, "{a:#}");
+    }
+
+    // Every attack frame each agent received was refused and counted: the
+    // forged and malformed ones for their tag, the replays by the window.
+    for (i, a) in attacked["agents_report"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .enumerate()
+    {
+        let expected = report.expected(i);
+        let (rejected, tag, replay, sender, dropped) = (
+            counter(a, "msgs_rejected"),
+            counter(a, "rejected_tag"),
+            counter(a, "rejected_replay"),
+            counter(a, "rejected_sender"),
+            counter(a, "msgs_dropped"),
+        );
+        eprintln!(
+            "agent {i}: {rejected} refused of {expected} attack frames \
+             (tag {tag}, replay {replay}, sender {sender}; ring drops {dropped})"
+        );
+        assert_eq!(
+            dropped, 0,
+            "agent {i} dropped frames from a full ring: {a:#}"
+        );
+        assert_eq!(rejected, expected, "agent {i}: {a:#}");
+        assert_eq!(tag + replay + sender, rejected, "agent {i}: {a:#}");
+        assert!(replay > 0 && tag > 0, "agent {i}: {a:#}");
+    }
+
+    // The fleet patrolled as well as without the intruder.
+    let (with, without) = (
+        attacked["avg_idleness_s"].as_f64().unwrap(),
+        clean["avg_idleness_s"].as_f64().unwrap(),
+    );
+    eprintln!("avg_idleness_s: clean {without:.2} s, attacked {with:.2} s");
+    assert!(
+        (with - without).abs() <= 0.10 * without,
+        "attacked {with} s vs clean {without} s"
+    );
+    std::fs::remove_dir_all(&root).ok();
+}
