@@ -116,7 +116,7 @@ fn peek(frame: &[u8]) -> Option<Message> {
 
 /// Runs the attack and reports what was published.
 pub fn run(cfg: &IntruderConfig) -> Result<IntruderReport, IntruderError> {
-    if cfg.agents == 0 || cfg.nodes == 0 || !(cfg.period_s > 0.0) {
+    if cfg.agents == 0 || cfg.nodes == 0 || !(cfg.period_s.is_finite() && cfg.period_s > 0.0) {
         return Err(IntruderError::Config(
             "agents, nodes and period_s must be positive".into(),
         ));
