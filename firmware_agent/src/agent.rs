@@ -35,7 +35,7 @@ use proto::{
 };
 use serde::Serialize;
 
-use crate::belief::{Belief, CLOCK_SKEW_S};
+use crate::belief::{Belief, CLOCK_SKEW_S, UNKNOWN_VISIT_S};
 use crate::loss::ReceiveLoss;
 use crate::map::Map;
 use crate::observation::Location;
@@ -648,10 +648,17 @@ impl Agent {
     }
 
     /// Every node counts as visited when the patrol starts (time 0 in a
-    /// simulation; the start time on the system clock).
+    /// simulation; the start time on the system clock). On the agent's first
+    /// boot that is the truth: the patrol starts now. On a later boot it may
+    /// be joining a patrol in progress, so it is only a placeholder, which
+    /// the peers' digests replace and its own digests do not pass on.
     fn start_belief(&mut self, now: f64) {
-        for u in 0..self.map.node_count() {
-            self.belief.record_visit(u as NodeId, now);
+        if self.boot <= 1 {
+            for u in 0..self.map.node_count() {
+                self.belief.record_visit(u as NodeId, now);
+            }
+        } else {
+            self.belief.assume_all_visited(now);
         }
         self.belief_changed_at = now;
     }
@@ -784,7 +791,11 @@ impl Agent {
         while first < n {
             let count = (n - first).min(proto::MAX_IDLENESS_NODES);
             let last_visit_s: LastVisitVec = (first..first + count)
-                .map(|u| self.belief.last_visit(u as NodeId))
+                .map(|u| {
+                    self.belief
+                        .known_last_visit(u as NodeId)
+                        .unwrap_or(UNKNOWN_VISIT_S)
+                })
                 .collect();
             let body = Body::BeliefDigest {
                 first: first as NodeId,

@@ -2,7 +2,14 @@
 //! visited, as far as it knows.
 //!
 //! Merging is a per-node maximum, so any subset of delivered reports gives a
-//! consistent belief, in any order, and duplicates are harmless. It also
+//! consistent belief, in any order, and duplicates are harmless.
+//!
+//! One exception: what an agent assumes when it starts ("every node visited
+//! now", [`Belief::assume_all_visited`]) is a placeholder, not news. Real
+//! news of a node replaces it even when older, and it is never passed on
+//! ([`Belief::known_last_visit`] is `None`): otherwise an agent restarted in
+//! the middle of a patrol would believe, and tell its peers, that every node
+//! had just been visited, and merging by maximum would never undo it. It also
 //! keeps, per peer, the latest report of where it was going and whether it is
 //! believed gone (an attrition notice).
 
@@ -43,8 +50,15 @@ pub struct PeerBelief {
 #[derive(Clone, Debug, PartialEq)]
 pub struct Belief {
     last_visit: Vec<f64>,
+    /// Per node: its last-visit time is only the start placeholder.
+    assumed: Vec<bool>,
     peers: Vec<PeerBelief>,
 }
+
+/// How a belief digest writes a node it knows nothing real about (only the
+/// start placeholder): older than any time, so a receiver's maximum ignores
+/// it, and receivers skip it ([`Belief::record_visit`] never sees it).
+pub const UNKNOWN_VISIT_S: f64 = f64::MIN;
 
 impl Belief {
     /// A belief over `nodes` nodes, all last visited at time 0 (the start of
@@ -57,6 +71,7 @@ impl Belief {
     pub fn with_fleet(nodes: usize, fleet: usize) -> Belief {
         Belief {
             last_visit: vec![0.0; nodes],
+            assumed: vec![false; nodes],
             peers: vec![PeerBelief::default(); fleet],
         }
     }
@@ -119,16 +134,41 @@ impl Belief {
 
     /// Records that `node` was visited at `time_s`. Older news is ignored
     /// (merge = max); a node outside the map is ignored and reported as `false`.
+    /// A start placeholder is replaced by any real news, older or not.
     pub fn record_visit(&mut self, node: NodeId, time_s: f64) -> bool {
-        match self.last_visit.get_mut(node as usize) {
-            Some(t) => {
-                if time_s > *t {
+        let u = node as usize;
+        match (self.last_visit.get_mut(u), self.assumed.get_mut(u)) {
+            (Some(t), Some(assumed)) => {
+                if time_s <= UNKNOWN_VISIT_S {
+                    return true;
+                }
+                if *assumed || time_s > *t {
                     *t = time_s;
                 }
+                *assumed = false;
                 true
             }
-            None => false,
+            _ => false,
         }
+    }
+
+    /// The patrol starts: every node not known to be visited later counts
+    /// as visited at `now` — a placeholder that real news replaces (see the
+    /// module's documentation).
+    pub fn assume_all_visited(&mut self, now: f64) {
+        for (t, assumed) in self.last_visit.iter_mut().zip(&mut self.assumed) {
+            if now > *t {
+                *t = now;
+                *assumed = true;
+            }
+        }
+    }
+
+    /// The last-visit time of `node` to tell peers: `None` while it is only
+    /// the start placeholder.
+    pub fn known_last_visit(&self, node: NodeId) -> Option<f64> {
+        let u = node as usize;
+        (!self.assumed[u]).then(|| self.last_visit[u])
     }
 
     /// Believed last-visit time of `node`.
@@ -155,10 +195,13 @@ impl Belief {
         }
     }
 
-    /// Folds another belief into this one (per-node maximum).
+    /// Folds another belief into this one (per-node maximum of what each
+    /// knows; placeholders count for nothing).
     pub fn merge(&mut self, other: &Belief) {
-        for (a, b) in self.last_visit.iter_mut().zip(&other.last_visit) {
-            *a = a.max(*b);
+        for u in 0..self.last_visit.len().min(other.last_visit.len()) {
+            if let Some(t) = other.known_last_visit(u as NodeId) {
+                self.record_visit(u as NodeId, t);
+            }
         }
     }
 }
@@ -185,6 +228,35 @@ mod tests {
         ab.merge(&again);
         assert_eq!(ab, again);
         assert_eq!(ab.idleness(1, 10.0), 3.0);
+    }
+
+    #[test]
+    fn the_start_placeholder_yields_to_real_news_and_is_never_told() {
+        let mut b = Belief::new(3);
+        b.record_visit(2, 50.0);
+        b.assume_all_visited(100.0);
+        assert_eq!(
+            (b.last_visit(0), b.last_visit(1), b.last_visit(2)),
+            (100.0, 100.0, 100.0)
+        );
+        assert_eq!(b.known_last_visit(0), None);
+        // Older real news replaces the placeholder, then max applies again.
+        b.record_visit(0, 40.0);
+        assert_eq!(b.last_visit(0), 40.0);
+        assert_eq!(b.known_last_visit(0), Some(40.0));
+        b.record_visit(0, 30.0);
+        assert_eq!(b.last_visit(0), 40.0);
+        // "Unknown" from a peer's digest changes nothing.
+        b.record_visit(1, UNKNOWN_VISIT_S);
+        assert_eq!(b.known_last_visit(1), None);
+        // A peer that knows nothing real does not spread its placeholders.
+        let mut peer = Belief::new(3);
+        peer.assume_all_visited(200.0);
+        let mut c = Belief::new(3);
+        c.record_visit(1, 10.0);
+        c.merge(&peer);
+        assert_eq!(c.last_visit(1), 10.0);
+        assert_eq!(c.known_last_visit(0), Some(0.0));
     }
 
     #[test]

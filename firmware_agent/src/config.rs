@@ -46,7 +46,10 @@ pub struct AgentConfig {
     /// peers accept its messages (numbered from 1 again) and refuse replays
     /// of its earlier ones. `null`: the boot count is the system clock's
     /// UNIX seconds at start, which needs a clock that does not step back
-    /// across a restart and restarts at least a second apart.
+    /// across a restart and restarts at least a second apart. On boot 1 (no
+    /// file yet) the agent takes its start as the patrol's start (every node
+    /// just visited); on a later one it may be joining a patrol in progress
+    /// and takes the nodes' last visits from its peers' digests.
     #[serde(default)]
     pub boot_file: Option<String>,
     /// A shipped map's name or a path to a patrolling_sim `.graph` file.
@@ -272,17 +275,19 @@ impl AgentConfig {
     /// agent's parts.
     pub fn setup(&self) -> Result<AgentSetup, ConfigError> {
         let boot = match &self.boot_file {
-            Some(path) => crate::boot::next(Path::new(path)).map_err(|source| ConfigError::Boot {
-                path: path.clone(),
-                source,
-            })?,
+            Some(path) => {
+                crate::boot::next(Path::new(path)).map_err(|source| ConfigError::Boot {
+                    path: path.clone(),
+                    source,
+                })?
+            }
             None => crate::boot::from_clock(),
         };
         self.setup_with_boot(boot)
     }
 
     /// [`setup`](Self::setup) with a given boot count, touching no boot file
-    /// (replays and tests).
+    /// (replays and tests; 0 or 1: a first start).
     pub fn setup_with_boot(&self, boot: u32) -> Result<AgentSetup, ConfigError> {
         let kind = self.check()?;
         let key = self
@@ -331,13 +336,10 @@ impl AgentConfig {
             digest_period_s: self.digest_period_s,
             telemetry_period_s: 1.0 / self.telemetry_hz,
             clock: self.clock,
-            loss: self
-                .fault_injection
-                .as_ref()
-                .map(|f| {
-                    ReceiveLoss::new(f.loss.clone(), f.seed, self.agent, self.fleet_size)
-                        .with_windows(f.windows.clone())
-                }),
+            loss: self.fault_injection.as_ref().map(|f| {
+                ReceiveLoss::new(f.loss.clone(), f.seed, self.agent, self.fleet_size)
+                    .with_windows(f.windows.clone())
+            }),
             key,
             boot,
         })
@@ -407,7 +409,11 @@ mod tests {
             ("obs_radius_m", "-1", "obs_radius_m"),
             ("origins", "[1, 2]", "origins"),
             ("fleet_key", r#""0011""#, "fleet_key"),
-            ("fleet_key", r#""not hex at all, not hex at all, not hex at all, not hex at all!""#, "fleet_key"),
+            (
+                "fleet_key",
+                r#""not hex at all, not hex at all, not hex at all, not hex at all!""#,
+                "fleet_key",
+            ),
             (
                 "fault_injection",
                 r#"{"loss": {"model": "bernoulli", "delivery": 2.0}, "seed": 1}"#,

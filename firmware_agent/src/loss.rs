@@ -185,10 +185,16 @@ impl LossWindow {
     pub fn validate(&self) -> Result<(), InvalidWindow> {
         let bad = |field: &'static str, problem: String| Err(InvalidWindow { field, problem });
         if !self.from_s.is_finite() {
-            return bad("from_s", format!("{} is not a time in seconds", self.from_s));
+            return bad(
+                "from_s",
+                format!("{} is not a time in seconds", self.from_s),
+            );
         }
         if !self.until_s.is_finite() {
-            return bad("until_s", format!("{} is not a time in seconds", self.until_s));
+            return bad(
+                "until_s",
+                format!("{} is not a time in seconds", self.until_s),
+            );
         }
         if self.until_s <= self.from_s {
             return bad(
@@ -484,7 +490,8 @@ mod tests {
             LossModel::bursty(0.4, 6.0),
         ] {
             let mut plain = ReceiveLoss::new(model.clone(), 7, 1, 3);
-            let mut timed = ReceiveLoss::new(model.clone(), 7, 1, 3).with_windows(vec![blackout, half]);
+            let mut timed =
+                ReceiveLoss::new(model.clone(), 7, 1, 3).with_windows(vec![blackout, half]);
             let (mut base, mut kept) = (0, 0);
             for seq in 1..=20_000u32 {
                 // One message every 0.1 s of fleet time.
@@ -518,8 +525,8 @@ mod tests {
             delivery: 0.3,
         }];
         let run = |order: &mut dyn Iterator<Item = u32>| {
-            let mut loss =
-                ReceiveLoss::new(LossModel::Bernoulli { delivery: 0.8 }, 5, 0, 2).with_windows(windows.clone());
+            let mut loss = ReceiveLoss::new(LossModel::Bernoulli { delivery: 0.8 }, 5, 0, 2)
+                .with_windows(windows.clone());
             let mut out: Vec<(u32, bool)> = order
                 .map(|s| (s, loss.delivers_message(&env(1, 1, s, f64::from(s)))))
                 .collect();
@@ -529,8 +536,8 @@ mod tests {
         let forward = run(&mut (1..=400));
         assert_eq!(forward, run(&mut (1..=400).rev()));
         // Another receiver draws differently.
-        let mut other =
-            ReceiveLoss::new(LossModel::Bernoulli { delivery: 0.8 }, 5, 1, 2).with_windows(windows.clone());
+        let mut other = ReceiveLoss::new(LossModel::Bernoulli { delivery: 0.8 }, 5, 1, 2)
+            .with_windows(windows.clone());
         let theirs: Vec<bool> = (1..=400)
             .map(|s| other.delivers_message(&env(0, 1, s, f64::from(s))))
             .collect();
@@ -539,7 +546,10 @@ mod tests {
 
     #[test]
     fn a_restarted_sender_gets_a_fresh_link() {
-        for model in [LossModel::Bernoulli { delivery: 0.5 }, LossModel::bursty(0.5, 10.0)] {
+        for model in [
+            LossModel::Bernoulli { delivery: 0.5 },
+            LossModel::bursty(0.5, 10.0),
+        ] {
             let mut loss = ReceiveLoss::new(model.clone(), 9, 0, 3);
             let first: Vec<bool> = (1..=300)
                 .map(|s| loss.delivers_message(&env(2, 1, s, 1.0)))
@@ -586,16 +596,53 @@ mod tests {
             delivery: 0.5,
         };
         for (bad, field) in [
-            (LossWindow { from_s: f64::NAN, ..ok }, "from_s"),
-            (LossWindow { until_s: f64::INFINITY, ..ok }, "until_s"),
-            (LossWindow { until_s: 10.0, ..ok }, "until_s"),
+            (
+                LossWindow {
+                    from_s: f64::NAN,
+                    ..ok
+                },
+                "from_s",
+            ),
+            (
+                LossWindow {
+                    until_s: f64::INFINITY,
+                    ..ok
+                },
+                "until_s",
+            ),
+            (
+                LossWindow {
+                    until_s: 10.0,
+                    ..ok
+                },
+                "until_s",
+            ),
             (LossWindow { until_s: 5.0, ..ok }, "until_s"),
-            (LossWindow { delivery: 1.5, ..ok }, "delivery"),
-            (LossWindow { delivery: -0.1, ..ok }, "delivery"),
+            (
+                LossWindow {
+                    delivery: 1.5,
+                    ..ok
+                },
+                "delivery",
+            ),
+            (
+                LossWindow {
+                    delivery: -0.1,
+                    ..ok
+                },
+                "delivery",
+            ),
         ] {
             assert_eq!(bad.validate().unwrap_err().field, field, "{bad:?}");
         }
-        let e = validate_windows(&[ok, LossWindow { delivery: 2.0, ..ok }]).unwrap_err();
+        let e = validate_windows(&[
+            ok,
+            LossWindow {
+                delivery: 2.0,
+                ..ok
+            },
+        ])
+        .unwrap_err();
         assert!(e.starts_with("windows[1].delivery:"), "{e}");
         assert!(validate_windows(&[ok, ok]).is_ok());
     }
@@ -611,10 +658,9 @@ mod tests {
                                          "windows": {windows}}}}}"#
             )
         };
-        let good: AgentConfig = serde_json::from_str(&text(
-            r#"[{"from_s": 10, "until_s": 20, "delivery": 0}]"#,
-        ))
-        .unwrap();
+        let good: AgentConfig =
+            serde_json::from_str(&text(r#"[{"from_s": 10, "until_s": 20, "delivery": 0}]"#))
+                .unwrap();
         assert!(good.check().is_ok());
         let setup = good.setup_with_boot(1).unwrap();
         assert_eq!(setup.loss.unwrap().windows().len(), 1);

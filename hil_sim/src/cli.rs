@@ -51,6 +51,16 @@ pub struct ScenarioArgs {
 #[derive(Clone, Debug)]
 pub struct Attrition(pub Vec<f64>);
 
+/// Faults `hil-sim sil` injects besides the scenario's (`--faults`).
+#[derive(clap::ValueEnum, Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Faults {
+    /// Only the scenario's attrition and loss, and any --freeze.
+    #[default]
+    None,
+    /// The seeded fault campaign (`hil_sim::sil::campaign`).
+    Campaign,
+}
+
 pub fn parse_strategy(s: &str) -> Result<StrategyKind, String> {
     StrategyKind::parse(s).map_err(|e| e.to_string())
 }

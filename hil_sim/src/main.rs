@@ -9,11 +9,13 @@ use firmware_agent::strategy::StrategyKind;
 use firmware_agent::tour::{DEFAULT_RESTARTS, FLEET_TOUR_SEED, Tour};
 use std::path::PathBuf;
 
+use hil_sim::cli::Faults;
 use hil_sim::cli::{
     ReportArgs, ScenarioArgs, parse_strategy, print_summary, report, summary_json, write_outputs,
 };
 use hil_sim::experiment::{self, Suite};
 use hil_sim::scenario::Scenario;
+use hil_sim::sil::campaign::CampaignPlan;
 use hil_sim::sil::record::read_log;
 use hil_sim::sil::{self, Freeze, SilConfig, SilOutput};
 use std::io::IsTerminal;
@@ -85,6 +87,12 @@ struct SilArgs {
     /// Freeze an agent with SIGSTOP: ID@T:DURATION in simulated seconds, e.g. 2@200:5 (repeatable).
     #[arg(long, value_parser = parse_freeze)]
     freeze: Vec<Freeze>,
+    /// `campaign`: a fault campaign drawn from --seed (SIGKILLs with restarts, SIGSTOP freezes, fleet-wide loss bursts down to 0 %, a clock jump), with recovery measures in the output.
+    #[arg(long, value_enum, default_value_t = Faults::None)]
+    faults: Faults,
+    /// With --faults campaign: print the campaign's plan (JSON with --json) and exit without running.
+    #[arg(long)]
+    plan_only: bool,
 }
 
 #[derive(clap::Args)]
@@ -215,6 +223,25 @@ fn sil(a: SilArgs) -> Result<(), String> {
     cfg.base_port = a.base_port;
     cfg.lease_ms = a.lease_ms;
     cfg.freezes = a.freeze;
+    if a.faults == Faults::Campaign {
+        cfg.campaign = Some(CampaignPlan::generate(
+            scenario.seed,
+            scenario.duration_s,
+            scenario.agents,
+        ));
+    }
+    if a.plan_only {
+        let plan = cfg
+            .campaign
+            .as_ref()
+            .ok_or("--plan-only needs --faults campaign")?;
+        if a.run.report.json {
+            println!("{}", serde_json::to_value(plan).unwrap_or_default());
+        } else {
+            plan.print();
+        }
+        return Ok(());
+    }
     let out = sil::run(&cfg).map_err(|e| e.to_string())?;
     let mut flat = summary_json(&scenario, &out.run);
     let extras = serde_json::to_value(&out).unwrap_or_default();
@@ -227,6 +254,7 @@ fn sil(a: SilArgs) -> Result<(), String> {
         "speedup_asked",
         "speedup_achieved",
         "crashes",
+        "campaign",
     ] {
         flat[key] = extras[key].clone();
     }
@@ -239,6 +267,9 @@ fn sil(a: SilArgs) -> Result<(), String> {
     } else {
         print_summary(&scenario, &out.run);
         print_sil(&out);
+        if let Some(c) = &out.campaign {
+            c.print();
+        }
     }
     Ok(())
 }

@@ -35,6 +35,8 @@ pub struct AgentProcess {
     pub id: AgentId,
     child: Child,
     pub log_path: PathBuf,
+    /// When it was started, UNIX nanoseconds.
+    pub spawned_unix_ns: u64,
     pub fate: Fate,
     pub frozen: bool,
     /// Resource figures, read just before the process ended.
@@ -63,6 +65,9 @@ pub fn spawn(
         id,
         child,
         log_path: log_path.to_path_buf(),
+        spawned_unix_ns: std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_nanos() as u64),
         fate: Fate::Running,
         frozen: false,
         stats: None,
@@ -112,12 +117,23 @@ impl AgentProcess {
         }
     }
 
-    /// SIGKILL: attrition without a goodbye.
+    /// SIGKILL: attrition without a goodbye. A process found to have
+    /// exited before the signal (or to end any other way than by it) is a
+    /// crash, not a kill.
     pub fn kill(&mut self) -> std::io::Result<()> {
+        use std::os::unix::process::ExitStatusExt;
+        if !self.check_alive() {
+            return Ok(());
+        }
         self.read_stats();
         self.signal(libc::SIGKILL)?;
         let status = self.child.wait()?;
-        self.fate = Fate::Killed;
+        self.fate = if status.signal() == Some(libc::SIGKILL) {
+            Fate::Killed
+        } else {
+            Fate::Crashed
+        };
+        self.frozen = false;
         self.exit = Some(describe(status));
         Ok(())
     }
@@ -221,8 +237,26 @@ pub struct LivenessEvent {
 pub struct AgentLog {
     pub liveness: Vec<LivenessEvent>,
     pub errors: Vec<String>,
+    /// Errors Zenoh logged about its own transports (a session closed by
+    /// the lease while the process was frozen, a connection refused while a
+    /// peer restarted): kept apart from the agent's own errors.
+    pub transport_errors: Vec<String>,
     pub started: bool,
     pub stopped_cleanly: bool,
+    /// Its counters as the `stopping` line gives them (a clean stop only).
+    pub final_counters: Option<FinalCounters>,
+}
+
+/// An agent's counters at a clean stop.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+pub struct FinalCounters {
+    pub decisions: u64,
+    pub msgs_in: u64,
+    /// Frames it queued for publication: every proto frame (one sequence
+    /// number each) and every telemetry document.
+    pub msgs_out: u64,
+    pub msgs_dropped: u64,
+    pub publish_errors: u64,
 }
 
 /// Reads the log of agent `observer` (lines that are not JSON are counted
@@ -259,7 +293,29 @@ pub fn read_agent_log(path: &Path, observer: AgentId) -> std::io::Result<AgentLo
                 });
             }
             Some("started") => log.started = true,
-            Some("stopping") => log.stopped_cleanly = true,
+            Some("stopping") => {
+                log.stopped_cleanly = true;
+                let n = |k: &str| v[k].as_u64();
+                if let (Some(decisions), Some(msgs_in), Some(msgs_out), Some(msgs_dropped)) = (
+                    n("decisions"),
+                    n("msgs_in"),
+                    n("msgs_out"),
+                    n("msgs_dropped"),
+                ) {
+                    log.final_counters = Some(FinalCounters {
+                        decisions,
+                        msgs_in,
+                        msgs_out,
+                        msgs_dropped,
+                        publish_errors: n("publish_errors").unwrap_or(0),
+                    });
+                }
+            }
+            _ if level == "ERROR"
+                && v["target"].as_str().is_some_and(|t| t.starts_with("zenoh")) =>
+            {
+                log.transport_errors.push(line)
+            }
             _ if level == "ERROR" => log.errors.push(line),
             _ => {}
         }
@@ -286,7 +342,9 @@ mod tests {
                 r#"{"level":"INFO","event":"peer_back","peer":0,"fleet_time_s":160.0,"wall_unix_s":1001.0}"#,
                 "\n",
                 "thread 'main' panicked at src/main.rs\n",
-                r#"{"level":"INFO","event":"stopping"}"#,
+                r#"{"level":"ERROR","message":"Transport with peer 57a1 is closed","target":"zenoh_transport::unicast"}"#,
+                "\n",
+                r#"{"level":"INFO","event":"stopping","decisions":7,"msgs_in":3,"msgs_out":40,"msgs_dropped":9,"publish_errors":0}"#,
                 "\n"
             ),
         )
@@ -297,6 +355,9 @@ mod tests {
         assert!(log.liveness[0].lost && !log.liveness[1].lost);
         assert_eq!(log.liveness[0].peer, 0);
         assert_eq!(log.errors.len(), 1);
+        assert_eq!(log.transport_errors.len(), 1);
+        let c = log.final_counters.unwrap();
+        assert_eq!((c.decisions, c.msgs_out, c.msgs_dropped), (7, 40, 9));
         std::fs::remove_dir_all(&dir).ok();
     }
 }

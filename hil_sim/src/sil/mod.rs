@@ -15,13 +15,17 @@
 //! Faults: at the attrition times the lowest-id live agent is SIGKILLed;
 //! optional freezes SIGSTOP an agent for a while; message loss is injected at
 //! each receiver (the agents' `fault_injection`, seeded per run, Bernoulli or
-//! bursty as the scenario says). Every frame on the fleet's keys is recorded
-//! ([`record`]) for `hil-sim replay` ([`replay`]).
+//! bursty as the scenario says). A fault campaign ([`campaign`], `hil-sim
+//! sil --faults campaign`) adds SIGKILLs followed by restarts, freezes,
+//! fleet-wide loss bursts and a jump of the clock, and measures the
+//! recovery. Every frame on the fleet's keys is recorded ([`record`]) for
+//! `hil-sim replay` ([`replay`]).
 //!
 //! Every frame is authenticated with a fleet key made afresh for each run
 //! ([`fresh_fleet_key`]); it is written to `fleet.key` in the run directory
 //! (owner-only) for replays, and left out of the run log's configurations.
 
+pub mod campaign;
 pub mod fleet;
 pub mod record;
 pub mod replay;
@@ -46,10 +50,12 @@ use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 use zenoh::Wait;
 
+use crate::faults::LossModel;
 use crate::kinematics::{KinematicLimits, PoseNoise, Unicycle};
 use crate::metrics::IdlenessTracker;
 use crate::scenario::{RunOutput, Scenario, ScenarioError};
 use crate::world::{Start, WorldSummary, derive_seed};
+use campaign::{CampaignPlan, CampaignReport, FaultKind, InjectedFault, Restart, VisitHistory};
 use fleet::{AgentProcess, Fate, LivenessEvent};
 use record::{Header, LOG_VERSION, Record, Recorder};
 
@@ -87,6 +93,8 @@ pub struct SilConfig {
     pub sense_hz: f64,
     pub noise: PoseNoise,
     pub freezes: Vec<Freeze>,
+    /// A fault campaign to inject and measure ([`campaign`]).
+    pub campaign: Option<CampaignPlan>,
     /// How long an agent may take to come up (load its model, join).
     pub startup_timeout: Duration,
 }
@@ -109,6 +117,7 @@ impl SilConfig {
             sense_hz: 2.0,
             noise: PoseNoise::default(),
             freezes: Vec::new(),
+            campaign: None,
             startup_timeout: Duration::from_secs(60),
         }
     }
@@ -170,6 +179,29 @@ pub struct AgentReport {
     pub peers_lost: Vec<AgentId>,
     /// Log lines that were errors or not JSON (a panic message would be one).
     pub log_errors: Vec<String>,
+    /// Errors Zenoh logged about its transports (after a freeze, around a
+    /// peer's restart), of every process of this agent.
+    pub transport_errors: Vec<String>,
+    /// Times it was restarted after a kill (a fault campaign's), and what
+    /// became of its earlier processes.
+    pub restarts: usize,
+    pub earlier: Vec<ProcessReport>,
+}
+
+/// An agent's process that a restart replaced.
+#[derive(Clone, Debug, Serialize)]
+pub struct ProcessReport {
+    pub fate: Fate,
+    pub exit: Option<String>,
+    pub cpu_s: Option<f64>,
+    pub peak_rss_bytes: Option<u64>,
+    /// Fleet time it ran from and until.
+    pub from_s: f64,
+    pub until_s: f64,
+    /// Its last telemetry document before it ended.
+    pub telemetry: Option<serde_json::Value>,
+    pub log: PathBuf,
+    pub log_errors: Vec<String>,
 }
 
 /// How the survivors noticed one fault.
@@ -210,6 +242,8 @@ pub struct SilOutput {
     pub speedup_achieved: f64,
     /// Agent processes that crashed (exited on their own or failed to stop).
     pub crashes: usize,
+    /// The fault campaign's faults and recovery measures, if one ran.
+    pub campaign: Option<CampaignReport>,
 }
 
 /// Frames the harness saw.
@@ -250,6 +284,10 @@ pub enum SilError {
     },
     #[error("freeze of agent {0}: there is no such agent")]
     FreezeAgent(AgentId),
+    #[error("the campaign's plan is for {plan} agents, the scenario has {scenario}")]
+    CampaignAgents { plan: usize, scenario: usize },
+    #[error("reading back the run log: {0}")]
+    Log(String),
     #[error("fleet key: {0}")]
     FleetKey(proto::KeyError),
 }
@@ -270,6 +308,8 @@ struct Shared {
     telemetry: Mutex<Vec<Option<serde_json::Value>>>,
     alive_tokens: Mutex<Vec<bool>>,
     latencies_ns: Mutex<Vec<u64>>,
+    /// Liveliness tokens seen: (agent, up, fleet time).
+    tokens: Mutex<Vec<(AgentId, bool, f64)>>,
     counts: Mutex<FrameCounts>,
     /// Live agents right now, to count message copies (as the world does).
     live: AtomicU64,
@@ -296,8 +336,58 @@ struct Robot {
     /// The node within the visit radius, if any (a visit counts on entry).
     inside: Option<NodeId>,
     alive: bool,
-    /// Simulated time it was removed (for CPU per simulated second).
-    died_s: Option<f64>,
+    /// When it was down: from a kill (or crash) until its restart, if any.
+    downs: Vec<(f64, Option<f64>)>,
+}
+
+impl Robot {
+    fn go_down(&mut self, t: f64) {
+        self.alive = false;
+        self.downs.push((t, None));
+    }
+
+    fn come_back(&mut self, t: f64) {
+        self.alive = true;
+        if let Some(last) = self.downs.last_mut() {
+            last.1 = Some(t);
+        }
+    }
+
+    fn alive_at(&self, t: f64) -> bool {
+        !self
+            .downs
+            .iter()
+            .any(|&(a, b)| a <= t && b.is_none_or(|b| t < b))
+    }
+}
+
+/// A freeze and what became of it: when it was stopped (fleet time, UNIX
+/// seconds) and resumed (fleet time).
+struct FreezeState {
+    freeze: Freeze,
+    from_campaign: bool,
+    stopped: Option<(f64, f64)>,
+    resumed: Option<f64>,
+}
+
+/// A campaign kill and its restart.
+struct CampaignKill {
+    agent: AgentId,
+    at_s: f64,
+    restart_s: f64,
+    /// When it was killed (fleet time, UNIX seconds) and restarted.
+    killed: Option<(f64, f64)>,
+    restarted: Option<f64>,
+    /// Why it was not carried out.
+    note: Option<String>,
+}
+
+/// A process replaced by a restart.
+struct Retired {
+    process: AgentProcess,
+    from_s: f64,
+    until_s: f64,
+    telemetry: Option<serde_json::Value>,
 }
 
 /// Runs one SIL scenario.
@@ -316,6 +406,14 @@ pub fn run(cfg: &SilConfig) -> Result<SilOutput, SilError> {
         .find(|f| usize::from(f.agent) >= sc.agents)
     {
         return Err(SilError::FreezeAgent(f.agent));
+    }
+    if let Some(c) = &cfg.campaign
+        && c.agents != sc.agents
+    {
+        return Err(SilError::CampaignAgents {
+            plan: c.agents,
+            scenario: sc.agents,
+        });
     }
     if !cfg.agent_bin.is_file() {
         return Err(SilError::AgentBinary {
@@ -354,6 +452,7 @@ pub fn run(cfg: &SilConfig) -> Result<SilOutput, SilError> {
         telemetry: Mutex::new(vec![None; n]),
         alive_tokens: Mutex::new(vec![false; n]),
         latencies_ns: Mutex::new(Vec::new()),
+        tokens: Mutex::new(Vec::new()),
         counts: Mutex::new(FrameCounts::default()),
         live: AtomicU64::new(n as u64),
         copies: AtomicU64::new(0),
@@ -395,6 +494,9 @@ pub fn run(cfg: &SilConfig) -> Result<SilOutput, SilError> {
             {
                 *slot = up;
             }
+            if let Ok(mut t) = sh.tokens.lock() {
+                t.push((id, up, sh.sim_s()));
+            }
             let _ = tx.send(Record::Event {
                 wall_ns: unix_ns(),
                 sim_s: sh.sim_s(),
@@ -416,9 +518,10 @@ pub fn run(cfg: &SilConfig) -> Result<SilOutput, SilError> {
 
     // Start the agents one at a time, each once the previous ones listen.
     let mut procs: Vec<AgentProcess> = Vec::with_capacity(n);
+    let config_path = |i: usize| cfg.out_dir.join(format!("agent-{i}.json"));
     for (i, c) in configs.iter().enumerate() {
         let id = i as AgentId;
-        let path = cfg.out_dir.join(format!("agent-{i}.json"));
+        let path = config_path(i);
         let text = serde_json::to_string_pretty(c).unwrap_or_default();
         std::fs::write(&path, text).map_err(io(format!("write {}", path.display())))?;
         let log = cfg.out_dir.join(format!("agent-{i}.log"));
@@ -465,7 +568,7 @@ pub fn run(cfg: &SilConfig) -> Result<SilOutput, SilError> {
                 last_node: node,
                 inside: None,
                 alive: true,
-                died_s: None,
+                downs: Vec::new(),
             }
         })
         .collect();
@@ -494,26 +597,87 @@ pub fn run(cfg: &SilConfig) -> Result<SilOutput, SilError> {
     let limits = KinematicLimits::for_speed(sc.speed_mps as f32);
     let mut noise_rng = ChaCha8Rng::seed_from_u64(derive_seed(sc.seed, 400));
     let mut truth = IdlenessTracker::new(map.node_count(), true);
+    let mut history = VisitHistory::new(map.node_count());
     let mut attrition: Vec<f64> = sc.attrition_s.clone();
     attrition.sort_by(f64::total_cmp);
     let mut attrition = attrition.into_iter().peekable();
     let mut kills: Vec<(AgentId, f64, f64)> = Vec::new(); // (agent, sim, wall unix s)
-    let mut freezes: Vec<(Freeze, bool, bool, f64)> = cfg
+    let plan = cfg.campaign.as_ref();
+    let mut freezes: Vec<FreezeState> = cfg
         .freezes
         .iter()
-        .map(|&f| (f, false, false, 0.0))
+        .map(|&f| (f, false))
+        .chain(
+            plan.into_iter()
+                .flat_map(|c| c.freezes())
+                .map(|f| (f, true)),
+        )
+        .map(|(freeze, from_campaign)| FreezeState {
+            freeze,
+            from_campaign,
+            stopped: None,
+            resumed: None,
+        })
         .collect();
+    let mut campaign_kills: Vec<CampaignKill> = plan
+        .into_iter()
+        .flat_map(|c| c.kills())
+        .map(|(agent, at_s, restart_s)| CampaignKill {
+            agent,
+            at_s,
+            restart_s,
+            killed: None,
+            restarted: None,
+            note: None,
+        })
+        .collect();
+    let clock_jump = plan.and_then(|c| c.clock_jump());
+    let mut jumped: Option<f64> = None; // fleet time the clock jumped from
+    let mut retired: Vec<Vec<Retired>> = (0..n).map(|_| Vec::new()).collect();
+    let mut down_telemetry: Vec<Option<serde_json::Value>> = vec![None; n];
+    let mut restarts: Vec<Restart> = Vec::new();
+    let mut born_s: Vec<f64> = vec![0.0; n];
     let mut buf = vec![0u8; MAX_ENCODED_LEN];
-    let steps = (sc.duration_s / cfg.step_s).round() as u64;
+    // The clock jump shortens the run's motion, so that it still ends at
+    // the scenario's duration of fleet time.
+    let jump_s = clock_jump.map_or(0.0, |j| j.1);
+    let steps = ((sc.duration_s - jump_s) / cfg.step_s).round().max(0.0) as u64;
     let pose_every = ((1.0 / cfg.pose_hz) / cfg.step_s).round().max(1.0) as u64;
     let sense_every = ((1.0 / cfg.sense_hz) / cfg.step_s).round().max(1.0) as u64;
     let mut seq: u32 = 0;
     let wall0 = Instant::now();
     let mut alive_count = n;
     let dt = cfg.step_s as f32;
+    let mut t = 0.0;
+    let clear_goal = |i: usize| {
+        if let Ok(mut g) = shared.goals.lock()
+            && let Some(slot) = g.get_mut(i)
+        {
+            *slot = None;
+        }
+    };
+    let take_telemetry = |i: usize| {
+        shared
+            .telemetry
+            .lock()
+            .ok()
+            .and_then(|mut t| t.get_mut(i).and_then(Option::take))
+    };
 
     for k in 0..=steps {
-        let t = k as f64 * cfg.step_s;
+        let motion_t = k as f64 * cfg.step_s;
+        // The campaign's clock jump: the published clock leaps forward in
+        // one step; the world only takes its ordinary step (module docs of
+        // `campaign`).
+        if let Some((at, by)) = clock_jump
+            && jumped.is_none()
+            && k > 0
+            && motion_t >= at
+        {
+            jumped = Some(motion_t);
+            event("clock_jump", None, motion_t + by);
+        }
+        t = motion_t + jumped.map_or(0.0, |_| jump_s);
         shared.sim_bits.store(t.to_bits(), Ordering::Relaxed);
         if k > 0 {
             let goals = shared.goals.lock().map(|g| g.clone()).unwrap_or_default();
@@ -529,6 +693,7 @@ pub fn run(cfg: &SilConfig) -> Result<SilOutput, SilError> {
             if near.is_some() && near != r.inside {
                 let u = near.unwrap_or(0);
                 truth.visit(usize::from(u));
+                history.visit(usize::from(u), t);
                 r.last_node = u;
             }
             r.inside = near;
@@ -537,8 +702,7 @@ pub fn run(cfg: &SilConfig) -> Result<SilOutput, SilError> {
         while attrition.peek().is_some_and(|&a| a <= t) {
             attrition.next();
             if let Some(i) = robots.iter().position(|r| r.alive) {
-                robots[i].alive = false;
-                robots[i].died_s = Some(t);
+                robots[i].go_down(t);
                 alive_count -= 1;
                 shared.live.store(alive_count as u64, Ordering::Relaxed);
                 let wall = unix_ns() as f64 * 1e-9;
@@ -547,16 +711,73 @@ pub fn run(cfg: &SilConfig) -> Result<SilOutput, SilError> {
                 event("sigkill", Some(i as AgentId), t);
             }
         }
-        for (f, stopped, resumed, wall) in freezes.iter_mut() {
+        // The campaign's kills, each restarted later with its own config.
+        for ck in campaign_kills.iter_mut().filter(|c| c.note.is_none()) {
+            let i = usize::from(ck.agent);
+            if ck.killed.is_none() && t >= ck.at_s {
+                if !robots[i].alive {
+                    ck.note = Some("the agent was not running".into());
+                    continue;
+                }
+                robots[i].go_down(t);
+                alive_count -= 1;
+                shared.live.store(alive_count as u64, Ordering::Relaxed);
+                let wall = unix_ns() as f64 * 1e-9;
+                let _ = procs[i].kill();
+                clear_goal(i);
+                down_telemetry[i] = take_telemetry(i);
+                kills.push((ck.agent, t, wall));
+                ck.killed = Some((t, wall));
+                event("sigkill", Some(ck.agent), t);
+            }
+            if let Some((killed_s, _)) = ck.killed
+                && ck.restarted.is_none()
+                && t >= ck.restart_s
+            {
+                let log = cfg
+                    .out_dir
+                    .join(format!("agent-{i}.restart-{}.log", retired[i].len() + 1));
+                clear_goal(i);
+                match fleet::spawn(&cfg.agent_bin, ck.agent, &config_path(i), &log) {
+                    Ok(p) => {
+                        let process = std::mem::replace(&mut procs[i], p);
+                        retired[i].push(Retired {
+                            process,
+                            from_s: born_s[i],
+                            until_s: killed_s,
+                            telemetry: down_telemetry[i].take(),
+                        });
+                        born_s[i] = t;
+                        robots[i].come_back(t);
+                        alive_count += 1;
+                        shared.live.store(alive_count as u64, Ordering::Relaxed);
+                        ck.restarted = Some(t);
+                        restarts.push(Restart {
+                            agent: ck.agent,
+                            killed_s,
+                            restarted_s: t,
+                            restarted_wall_unix_s: unix_ns() as f64 * 1e-9,
+                        });
+                        event("restart", Some(ck.agent), t);
+                    }
+                    Err(e) => ck.note = Some(format!("restart failed: {e}")),
+                }
+            }
+        }
+        for fs in freezes.iter_mut() {
+            let f = fs.freeze;
             let i = usize::from(f.agent);
-            if !*stopped && t >= f.at_s && robots[i].alive {
-                *stopped = true;
-                *wall = unix_ns() as f64 * 1e-9;
+            if fs.stopped.is_none() && t >= f.at_s && robots[i].alive {
+                fs.stopped = Some((t, unix_ns() as f64 * 1e-9));
                 let _ = procs[i].freeze();
                 event("sigstop", Some(f.agent), t);
             }
-            if *stopped && !*resumed && t >= f.at_s + f.for_s && robots[i].alive {
-                *resumed = true;
+            if fs.stopped.is_some()
+                && fs.resumed.is_none()
+                && t >= f.at_s + f.for_s
+                && robots[i].alive
+            {
+                fs.resumed = Some(t);
                 let _ = procs[i].thaw();
                 event("sigcont", Some(f.agent), t);
             }
@@ -565,8 +786,7 @@ pub fn run(cfg: &SilConfig) -> Result<SilOutput, SilError> {
         if k % 10 == 0 {
             for (i, p) in procs.iter_mut().enumerate() {
                 if robots[i].alive && !p.check_alive() {
-                    robots[i].alive = false;
-                    robots[i].died_s = Some(t);
+                    robots[i].go_down(t);
                     alive_count -= 1;
                     shared.live.store(alive_count as u64, Ordering::Relaxed);
                     event("crash", Some(i as AgentId), t);
@@ -611,13 +831,15 @@ pub fn run(cfg: &SilConfig) -> Result<SilOutput, SilError> {
                 publish(key, body, i as AgentId, seq, t, &mut buf);
             }
         }
-        // Pace: simulated time runs `speedup` times the wall clock.
-        let target = Duration::from_secs_f64(t / cfg.speedup);
+        // Pace: simulated time runs `speedup` times the wall clock (the
+        // clock jump takes no wall time).
+        let target = Duration::from_secs_f64(motion_t / cfg.speedup);
         if let Some(wait) = target.checked_sub(wall0.elapsed()) {
             std::thread::sleep(wait);
         }
     }
-    let sim_s = steps as f64 * cfg.step_s;
+    let sim_s = t;
+    let motion_s = steps as f64 * cfg.step_s;
     let loop_wall = wall0.elapsed().as_secs_f64();
     truth.advance(sim_s, alive_count);
 
@@ -642,40 +864,83 @@ pub fn run(cfg: &SilConfig) -> Result<SilOutput, SilError> {
         .unwrap_or_default();
     let mut liveness: Vec<LivenessEvent> = Vec::new();
     let mut reports = Vec::with_capacity(n);
+    let mut last_process = Vec::with_capacity(n);
     for (i, p) in procs.iter().enumerate() {
-        let log = fleet::read_agent_log(&p.log_path, i as AgentId).unwrap_or_default();
-        let alive_s = robots[i].died_s.unwrap_or(sim_s).max(cfg.step_s);
-        let mut peers_lost: Vec<AgentId> = log
-            .liveness
-            .iter()
-            .filter(|e| e.lost && e.fleet_time_s < sim_s)
-            .map(|e| e.peer)
-            .collect();
+        let id = i as AgentId;
+        let log = fleet::read_agent_log(&p.log_path, id).unwrap_or_default();
+        let until_s = if robots[i].alive {
+            sim_s
+        } else {
+            robots[i].downs.last().map_or(sim_s, |d| d.0)
+        };
+        let alive_s = (until_s - born_s[i]).max(cfg.step_s);
+        let mut earlier = Vec::new();
+        let mut peers_lost: Vec<AgentId> = Vec::new();
+        let mut transport_errors = Vec::new();
+        for r in &retired[i] {
+            let old = fleet::read_agent_log(&r.process.log_path, id).unwrap_or_default();
+            transport_errors.extend(old.transport_errors.iter().cloned());
+            peers_lost.extend(old.liveness.iter().filter(|e| e.lost).map(|e| e.peer));
+            liveness.extend(old.liveness.iter().copied());
+            earlier.push(ProcessReport {
+                fate: r.process.fate,
+                exit: r.process.exit.clone(),
+                cpu_s: r.process.stats.map(|s| s.cpu_s),
+                peak_rss_bytes: r.process.stats.map(|s| s.peak_rss_bytes),
+                from_s: r.from_s,
+                until_s: r.until_s,
+                telemetry: r.telemetry.clone(),
+                log: r.process.log_path.clone(),
+                log_errors: old.errors,
+            });
+        }
+        peers_lost.extend(
+            log.liveness
+                .iter()
+                .filter(|e| e.lost && e.fleet_time_s < sim_s)
+                .map(|e| e.peer),
+        );
         peers_lost.sort_unstable();
         peers_lost.dedup();
         liveness.extend(log.liveness.iter().copied());
+        transport_errors.extend(log.transport_errors.iter().cloned());
+        let final_counters = (p.fate == Fate::Stopped)
+            .then_some(log.final_counters)
+            .flatten();
+        last_process.push((p.spawned_unix_ns, final_counters));
         reports.push(AgentReport {
-            id: i as AgentId,
+            id,
             fate: p.fate,
             exit: p.exit.clone(),
             cpu_s: p.stats.map(|s| s.cpu_s),
             cpu_per_sim_s: p.stats.map(|s| s.cpu_s / alive_s),
             peak_rss_bytes: p.stats.map(|s| s.peak_rss_bytes),
-            telemetry: telemetry[i].clone(),
+            // A killed agent's last document was set aside at the kill.
+            telemetry: telemetry[i].clone().or_else(|| down_telemetry[i].clone()),
             peers_lost,
             log_errors: log.errors,
+            transport_errors,
+            restarts: retired[i].len(),
+            earlier,
         });
     }
-    let detections = detections(&kills, &freezes, &liveness, &robots);
-    let crashes = reports.iter().filter(|r| r.fate == Fate::Crashed).count();
+    let alive_at = |a: AgentId, t: f64| robots.get(usize::from(a)).is_some_and(|r| r.alive_at(t));
+    let detections = detections(&kills, &freezes, &liveness, &alive_at, n);
+    let crashes = reports
+        .iter()
+        .map(|r| {
+            usize::from(r.fate == Fate::Crashed)
+                + r.earlier.iter().filter(|e| e.fate == Fate::Crashed).count()
+        })
+        .sum();
     let latency = latency(&shared);
     let frames = shared.counts.lock().map(|c| *c).unwrap_or_default();
 
     let sum = |key: &str| -> u64 {
-        reports
-            .iter()
-            .filter_map(|r| r.telemetry.as_ref()?.get(key)?.as_u64())
-            .sum()
+        let docs = reports.iter().flat_map(|r| {
+            std::iter::once(&r.telemetry).chain(r.earlier.iter().map(|e| &e.telemetry))
+        });
+        docs.filter_map(|d| d.as_ref()?.get(key)?.as_u64()).sum()
     };
     let summary = WorldSummary {
         idleness: truth.summary(),
@@ -688,6 +953,39 @@ pub fn run(cfg: &SilConfig) -> Result<SilOutput, SilError> {
         messages_ignored: sum("msgs_ignored"),
         invalid_goals: sum("invalid_goals"),
         sim_s,
+    };
+
+    let campaign = match plan {
+        None => None,
+        Some(plan) => {
+            let log = record::read_log(&log_path).map_err(|e| SilError::Log(e.to_string()))?;
+            let tokens = shared.tokens.lock().map(|t| t.clone()).unwrap_or_default();
+            let faults = injected_faults(plan, &campaign_kills, &freezes, jumped);
+            let frozen: Vec<(AgentId, f64, f64)> = freezes
+                .iter()
+                .filter_map(|f| {
+                    let (from, _) = f.stopped?;
+                    Some((f.freeze.agent, from, f.resumed.unwrap_or(sim_s)))
+                })
+                .collect();
+            Some(campaign::report(campaign::Inputs {
+                plan,
+                faults,
+                crashes,
+                history: &history,
+                sim_s,
+                restarts: &restarts,
+                tokens: &tokens,
+                liveness: &liveness,
+                alive_at: &alive_at,
+                freezes: &frozen,
+                last_process,
+                digest_period_s: DIGEST_PERIOD_S,
+                log: &log,
+                key: &key,
+                nodes: map.node_count(),
+            }))
+        }
     };
     Ok(SilOutput {
         run: RunOutput {
@@ -704,17 +1002,101 @@ pub fn run(cfg: &SilConfig) -> Result<SilOutput, SilError> {
         frames,
         log_path,
         speedup_asked: cfg.speedup,
-        speedup_achieved: sim_s / loop_wall.max(1e-9),
+        speedup_achieved: motion_s / loop_wall.max(1e-9),
         crashes,
+        campaign,
     })
+}
+
+/// Seconds of fleet time between the agents' belief digests.
+const DIGEST_PERIOD_S: f64 = 10.0;
+
+/// The campaign's faults as they were injected.
+fn injected_faults(
+    plan: &CampaignPlan,
+    kills: &[CampaignKill],
+    freezes: &[FreezeState],
+    jumped: Option<f64>,
+) -> Vec<InjectedFault> {
+    let mut out = Vec::new();
+    for k in kills {
+        let (at_s, for_s) = match (k.killed, k.restarted) {
+            (Some((a, _)), Some(b)) => (a, b - a),
+            (Some((a, _)), None) => (a, k.restart_s - k.at_s),
+            _ => (k.at_s, k.restart_s - k.at_s),
+        };
+        out.push(InjectedFault {
+            kind: FaultKind::Sigkill,
+            agent: Some(k.agent),
+            at_s,
+            for_s,
+            delivery: None,
+            injected: k.killed.is_some() && k.restarted.is_some(),
+            note: k.note.clone().or_else(|| {
+                (k.killed.is_some() && k.restarted.is_none())
+                    .then(|| "killed, not restarted before the end".to_string())
+            }),
+        });
+    }
+    for f in freezes.iter().filter(|f| f.from_campaign) {
+        let (at_s, for_s) = match (f.stopped, f.resumed) {
+            (Some((a, _)), Some(b)) => (a, b - a),
+            _ => (f.freeze.at_s, f.freeze.for_s),
+        };
+        out.push(InjectedFault {
+            kind: FaultKind::Sigstop,
+            agent: Some(f.freeze.agent),
+            at_s,
+            for_s,
+            delivery: None,
+            injected: f.stopped.is_some() && f.resumed.is_some(),
+            note: (f.stopped.is_none() || f.resumed.is_none())
+                .then(|| "the agent was not running".to_string()),
+        });
+    }
+    for w in plan.loss_windows() {
+        out.push(InjectedFault {
+            kind: FaultKind::LossBurst,
+            agent: None,
+            at_s: w.from_s,
+            for_s: w.until_s - w.from_s,
+            delivery: Some(w.delivery),
+            injected: true,
+            note: None,
+        });
+    }
+    if let Some((at, by)) = plan.clock_jump() {
+        out.push(InjectedFault {
+            kind: FaultKind::ClockJump,
+            agent: None,
+            at_s: jumped.unwrap_or(at),
+            for_s: by,
+            delivery: None,
+            injected: jumped.is_some(),
+            note: jumped
+                .is_none()
+                .then(|| "the run ended before it".to_string()),
+        });
+    }
+    out.sort_by(|a, b| a.at_s.total_cmp(&b.at_s));
+    out
 }
 
 /// Each agent's configuration: the scenario's strategy, map, model and
 /// radius, loopback endpoints, the simulation clock, and the scenario's
-/// message loss injected at reception with a per-run seed.
+/// message loss injected at reception with a per-run seed (with the
+/// campaign's loss bursts as windows).
 fn agent_configs(cfg: &SilConfig, origins: &[NodeId]) -> Vec<AgentConfig> {
     let sc = &cfg.scenario;
-    let loss = sc.loss_model();
+    // The scenario's loss for the strategies that talk; the campaign's
+    // bursts for every strategy (digests and telemetry flow whatever the
+    // strategy).
+    let base = (sc.strategy.communicates() && sc.comms < 1.0).then(|| sc.loss_model());
+    let windows = cfg
+        .campaign
+        .as_ref()
+        .map(CampaignPlan::loss_windows)
+        .unwrap_or_default();
     let port = |i: usize| cfg.base_port as usize + 1 + i;
     (0..sc.agents)
         .map(|i| {
@@ -744,17 +1126,17 @@ fn agent_configs(cfg: &SilConfig, origins: &[NodeId]) -> Vec<AgentConfig> {
                 obs_radius_m: sc.obs_radius_m.is_finite().then_some(sc.obs_radius_m),
                 telemetry_hz: 1.0,
                 state_hz: 1.0,
-                digest_period_s: 10.0,
+                digest_period_s: DIGEST_PERIOD_S,
                 speed_mps: sc.speed_mps,
                 goal_tolerance_m: ARRIVAL_TOLERANCE_M,
                 clock: ClockSource::Sim,
                 seed: derive_seed(sc.seed, i as u64),
-                fault_injection: (sc.strategy.communicates() && sc.comms < 1.0).then(|| {
-                    FaultInjection {
-                        loss: loss.clone(),
-                        seed: derive_seed(sc.seed, 300),
-                        windows: Vec::new(),
-                    }
+                fault_injection: (base.is_some() || !windows.is_empty()).then(|| FaultInjection {
+                    loss: base
+                        .clone()
+                        .unwrap_or(LossModel::Bernoulli { delivery: 1.0 }),
+                    seed: derive_seed(sc.seed, 300),
+                    windows: windows.clone(),
                 }),
             }
         })
@@ -876,30 +1258,23 @@ fn sensing(
 
 fn detections(
     kills: &[(AgentId, f64, f64)],
-    freezes: &[(Freeze, bool, bool, f64)],
+    freezes: &[FreezeState],
     liveness: &[LivenessEvent],
-    robots: &[Robot],
+    alive_at: &dyn Fn(AgentId, f64) -> bool,
+    n: usize,
 ) -> Vec<Detection> {
     let faults = kills
         .iter()
         .map(|&(a, sim, wall)| (a, "sigkill", sim, wall))
-        .chain(
-            freezes
-                .iter()
-                .filter(|f| f.1)
-                .map(|(f, _, _, wall)| (f.agent, "sigstop", f.at_s, *wall)),
-        );
+        .chain(freezes.iter().filter_map(|f| {
+            let (sim, wall) = f.stopped?;
+            Some((f.freeze.agent, "sigstop", sim, wall))
+        }));
     faults
         .map(|(peer, cause, sim, wall)| {
             let mut delays_s = Vec::new();
             let mut missed_by = Vec::new();
-            for (o, r) in robots.iter().enumerate() {
-                let o = o as AgentId;
-                // Observers alive at the fault (and still alive a little later).
-                let alive_then = o != peer && r.died_s.is_none_or(|d| d > sim);
-                if !alive_then {
-                    continue;
-                }
+            for o in (0..n as AgentId).filter(|&o| o != peer && alive_at(o, sim)) {
                 let first = liveness
                     .iter()
                     .filter(|e| {

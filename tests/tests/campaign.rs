@@ -1,0 +1,261 @@
+//! End to end, the fault campaign (`hil-sim sil --faults campaign`): six
+//! real `firmware-agent` processes on Cumberland, cyclic strategy spread on
+//! the tour, 600 s of fleet time at 20×, with the campaign drawn from seed 0:
+//! two SIGKILLs each followed by a restart, two SIGSTOP freezes, three
+//! fleet-wide loss bursts (one at 0 %) and a 23 s jump of the clock.
+//!
+//! Cyclic, because its motion does not depend on messages, so the
+//! re-visit bound below follows from the tour: six robots evenly spread on
+//! Cumberland's tour pass every node every 119.7 s (the README's reference
+//! figure, 717.9 s per lap / 6). A stop (a kill until the restart, a freeze)
+//! widens the gap in front of the stopped robot by its length, and a
+//! restarted robot places itself on the walk again from the node it stands
+//! at; we allow the largest gap to reach twice the even spacing, 240 s.
+//! A robot that did not come back (five robots evenly spread: 143.6 s, but
+//! unevenly spaced after the stops) or a fleet that stalled would show as a
+//! node unvisited for longer, or never visited again before the end.
+//!
+//! The binaries are the workspace's own (`tests::binaries()`); run
+//! `cargo build --workspace` first after editing them.
+
+use std::process::Command;
+
+use serde_json::Value;
+use tests::binaries;
+
+fn run_json(cmd: &mut Command) -> Value {
+    let out = cmd.output().expect("start the command");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{cmd:?} failed: {}\n{stdout}\n{}",
+        out.status,
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_str(&stdout)
+        .unwrap_or_else(|e| panic!("{cmd:?} printed no JSON ({e}): {stdout}"))
+}
+
+const SCENARIO: [&str; 12] = [
+    "--strategy",
+    "cyclic",
+    "--start",
+    "tour",
+    "--duration",
+    "600",
+    "--attrition",
+    "none",
+    "--seed",
+    "0",
+    "--faults",
+    "campaign",
+];
+
+/// Largest time from a blackout's end until every node is visited again,
+/// seconds (module documentation).
+const REVISIT_BOUND_S: f64 = 240.0;
+
+fn f(v: &Value) -> f64 {
+    v.as_f64().unwrap_or_else(|| panic!("not a number: {v}"))
+}
+
+#[test]
+fn the_fleet_recovers_from_the_fault_campaign() {
+    let bin = binaries();
+    let hil = bin.join("hil-sim");
+
+    // The plan is drawn from the seed: the same twice, another for another
+    // seed.
+    let plan = |seed: &str| {
+        let mut args: Vec<&str> = SCENARIO.to_vec();
+        args[9] = seed;
+        run_json(
+            Command::new(&hil)
+                .arg("sil")
+                .args(&args)
+                .args(["--plan-only", "--json"]),
+        )
+    };
+    let planned = plan("0");
+    assert_eq!(planned, plan("0"));
+    assert_ne!(planned["faults"], plan("1")["faults"]);
+    assert_eq!(
+        planned["faults"].as_array().unwrap().len(),
+        8,
+        "{planned:#}"
+    );
+
+    let dir = std::env::temp_dir().join(format!("magec-e2e-campaign-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    // Ports of this run only (the harness and six agents), away from
+    // tests/sil.rs's 20000–39999 + 6.
+    let port = 40_000 + (std::process::id() % 20_000) as u16;
+    let started = std::time::Instant::now();
+    let sil = run_json(
+        Command::new(&hil)
+            .arg("sil")
+            .args(SCENARIO)
+            .args([
+                "--speedup",
+                "20",
+                "--base-port",
+                &port.to_string(),
+                "--json",
+            ])
+            .arg("--agent-bin")
+            .arg(bin.join("firmware-agent"))
+            .arg("--run-dir")
+            .arg(dir.join("run")),
+    );
+    eprintln!(
+        "campaign run: {:.1} s wall",
+        started.elapsed().as_secs_f64()
+    );
+    let c = &sil["campaign"];
+    assert_eq!(c["plan"], planned, "the run's plan is the printed one");
+    assert_eq!(sil["sim_s"], 600.0, "{sil:#}");
+
+    // Every fault was injected; no agent crashed (the killed ones died by
+    // the harness's SIGKILL, every process stopped cleanly at the end).
+    assert_eq!(c["injected"], 8, "{:#}", c["faults"]);
+    assert_eq!(sil["crashes"], 0, "{:#}", sil["agents_report"]);
+    assert_eq!(c["crashes"], 0);
+    let killed: Vec<u64> = planned["faults"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|f| f["kind"] == "sigkill")
+        .map(|f| f["agent"].as_u64().unwrap())
+        .collect();
+    assert_eq!(killed.len(), 2);
+    for a in sil["agents_report"].as_array().unwrap() {
+        let id = a["id"].as_u64().unwrap();
+        assert_eq!(a["fate"], "stopped", "{a:#}");
+        assert_eq!(a["log_errors"].as_array().unwrap().len(), 0, "{a:#}");
+        let restarts = killed.iter().filter(|&&k| k == id).count();
+        assert_eq!(a["restarts"], restarts, "{a:#}");
+        for e in a["earlier"].as_array().unwrap() {
+            assert_eq!(e["fate"], "killed", "{a:#}");
+            assert_eq!(e["exit"], "signal 9", "{a:#}");
+            assert_eq!(e["log_errors"].as_array().unwrap().len(), 0, "{a:#}");
+        }
+    }
+
+    // Every killed agent came back: its new boot's liveliness token, every
+    // live peer logged it back, and it decided again soon.
+    let restarts = c["restarts"].as_array().unwrap();
+    assert_eq!(restarts.len(), 2, "{c:#}");
+    for r in restarts {
+        assert_eq!(r["boot"], 2, "{r:#}");
+        assert!(f(&r["token_back_after_s"]) < 20.0, "{r:#}");
+        assert_eq!(r["peers_missing"].as_array().unwrap().len(), 0, "{r:#}");
+        assert_eq!(r["peers_back"].as_array().unwrap().len(), 5, "{r:#}");
+        assert!(r["decisions_after"].as_u64().unwrap() >= 10, "{r:#}");
+        assert!(f(&r["first_decision_after_s"]) < 30.0, "{r:#}");
+        // Its belief digests were recorded and compared with the truth.
+        assert!(r["belief"]["digests"].as_u64().unwrap() >= 10, "{r:#}");
+        assert!(r["belief"]["first_error_s"].is_number(), "{r:#}");
+        // It recovered its belief from the peers' digests (sent every 10 s)
+        // within six digest periods (a loss burst may overlap; 42 s measured
+        // when one did), and spread nothing false: the peers'
+        // beliefs ran at most a few seconds ahead of the truth (clock skew,
+        // not a restart's "every node just visited").
+        let caught_up = f(&r["belief"]["caught_up_after_s"]);
+        eprintln!(
+            "agent {} caught up {caught_up:.1} s after its restart",
+            r["agent"]
+        );
+        assert!(caught_up <= 60.0, "{r:#}");
+        assert!(f(&r["belief"]["peers_ahead_peak_s"]) < 5.0, "{r:#}");
+    }
+
+    // Every node was visited again after each blackout, within the bound.
+    let blackouts = c["blackouts"].as_array().unwrap();
+    assert_eq!(blackouts.len(), 8);
+    for b in blackouts {
+        let revisit = b["revisit_s"]
+            .as_f64()
+            .unwrap_or_else(|| panic!("not every node visited again after {b:#}"));
+        assert!(revisit <= REVISIT_BOUND_S, "{b:#}");
+    }
+    eprintln!(
+        "worst re-visit {} s (after the 0 % burst {} s; ordinary instants {})",
+        c["worst_revisit_s"], c["full_loss_revisit_s"], c["cover_reference"]
+    );
+
+    // The 0 % burst lost every peer message sent in it: no agent's count of
+    // accepted peer messages moved inside it (telemetry in the run log).
+    let full = c["faults"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|f| f["kind"] == "loss_burst" && f["delivery"] == 0.0)
+        .unwrap();
+    let (from, until) = (f(&full["at_s"]), f(&full["at_s"]) + f(&full["for_s"]));
+    let log = std::fs::read_to_string(dir.join("run/run.log")).unwrap();
+    let mut inside: std::collections::BTreeMap<u64, Vec<(f64, u64)>> = Default::default();
+    let mut docs_inside = 0;
+    for line in log.lines() {
+        let Ok(r) = serde_json::from_str::<Value>(line) else {
+            continue;
+        };
+        let key = r["key"].as_str().unwrap_or("");
+        if r["kind"] != "frame" || !key.contains("/telemetry/") {
+            continue;
+        }
+        let bytes = hex_decode(r["hex"].as_str().unwrap());
+        let doc: Value = serde_json::from_slice(&bytes).unwrap();
+        let t = f(&doc["time_s"]);
+        // A second after the start (messages sent just before may still
+        // arrive) to the end.
+        if t >= from + 1.0 && t < until {
+            inside
+                .entry(doc["id"].as_u64().unwrap())
+                .or_default()
+                .push((t, doc["msgs_in"].as_u64().unwrap()));
+            docs_inside += 1;
+        }
+    }
+    assert_eq!(inside.len(), 6, "every agent's telemetry inside the burst");
+    for (id, docs) in &inside {
+        let first = docs.iter().map(|d| d.1).min().unwrap();
+        let last = docs.iter().map(|d| d.1).max().unwrap();
+        assert_eq!(
+            first, last,
+            "agent {id} accepted peer messages in the 0 % burst: {docs:?}"
+        );
+    }
+    assert!(docs_inside > 0);
+
+    // The run log holds every frame the agents published, but for what a
+    // frozen agent published as it was stopped or resumed (its sessions
+    // closed by the lease in between).
+    let l = &c["log"];
+    assert_eq!(l["undecodable"], 0, "{l:#}");
+    assert_eq!(l["missing_not_at_resume"], 0, "{l:#}");
+    assert_eq!(l["unlogged_never_frozen"], 0, "{l:#}");
+    assert_eq!(l["complete_but_resumes"], true, "{l:#}");
+    assert_eq!(l["stops_compared"], 6, "{l:#}");
+    let streams = l["streams"].as_array().unwrap();
+    // Six first boots and two second ones.
+    assert_eq!(streams.len(), 8, "{l:#}");
+    for s in streams {
+        if s["frozen"] == false {
+            assert_eq!(s["missing"], 0, "{s:#}");
+        }
+        // What a frozen agent lost is a few frames at the freeze, not more.
+        assert!(s["missing"].as_u64().unwrap() <= 20, "{s:#}");
+    }
+    eprintln!(
+        "run log: {} frames, {} missing (all at a freeze's end), {} published frames not logged",
+        l["frames"], l["missing"], l["unlogged"]
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+fn hex_decode(s: &str) -> Vec<u8> {
+    (0..s.len())
+        .step_by(2)
+        .map(|i| u8::from_str_radix(&s[i..i + 2], 16).unwrap())
+        .collect()
+}
