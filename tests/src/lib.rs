@@ -2,7 +2,7 @@
 //! of them share.
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::process::{Command, Output};
 
 /// The directory holding this build's binaries (`target/<profile>`).
 /// `cargo test --workspace` (the project's test command) builds
@@ -30,4 +30,24 @@ pub fn binaries() -> PathBuf {
         assert!(status.success(), "building the binaries failed");
     }
     dir
+}
+
+/// The JSON a command printed on stdout, from its finished `out`; panics
+/// with both streams if it failed or printed none. `what` names it.
+pub fn output_json(out: Output, what: &str) -> serde_json::Value {
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{what} failed: {}\n{stdout}\n{}",
+        out.status,
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_str(&stdout)
+        .unwrap_or_else(|e| panic!("{what} printed no JSON ({e}): {stdout}"))
+}
+
+/// Runs `cmd` to the end and returns the JSON it printed ([`output_json`]).
+pub fn run_json(cmd: &mut Command) -> serde_json::Value {
+    let out = cmd.output().expect("start the command");
+    output_json(out, &format!("{cmd:?}"))
 }

@@ -21,20 +21,7 @@
 use std::process::Command;
 
 use serde_json::Value;
-use tests::binaries;
-
-fn run_json(cmd: &mut Command) -> Value {
-    let out = cmd.output().expect("start the command");
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "{cmd:?} failed: {}\n{stdout}\n{}",
-        out.status,
-        String::from_utf8_lossy(&out.stderr)
-    );
-    serde_json::from_str(&stdout)
-        .unwrap_or_else(|e| panic!("{cmd:?} printed no JSON ({e}): {stdout}"))
-}
+use tests::{binaries, run_json};
 
 const SCENARIO: [&str; 12] = [
     "--strategy",

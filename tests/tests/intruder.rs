@@ -8,7 +8,7 @@
 
 use std::process::{Command, Stdio};
 
-use tests::binaries;
+use tests::{binaries, output_json as json};
 
 const SCENARIO: [&str; 12] = [
     "--strategy",
@@ -38,18 +38,6 @@ fn sil(bin: &std::path::Path, dir: &std::path::Path, port: u16) -> Command {
         .arg("--out")
         .arg(dir.join("out"));
     cmd
-}
-
-fn json(out: std::process::Output, what: &str) -> serde_json::Value {
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "{what} failed: {}\n{stdout}\n{}",
-        out.status,
-        String::from_utf8_lossy(&out.stderr)
-    );
-    serde_json::from_str(&stdout)
-        .unwrap_or_else(|e| panic!("{what} printed no JSON ({e}): {stdout}"))
 }
 
 fn counter(agent: &serde_json::Value, name: &str) -> u64 {

@@ -8,20 +8,7 @@
 
 use std::process::Command;
 
-use tests::binaries;
-
-fn run_json(cmd: &mut Command) -> serde_json::Value {
-    let out = cmd.output().expect("start the command");
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "{cmd:?} failed: {}\n{stdout}\n{}",
-        out.status,
-        String::from_utf8_lossy(&out.stderr)
-    );
-    serde_json::from_str(&stdout)
-        .unwrap_or_else(|e| panic!("{cmd:?} printed no JSON ({e}): {stdout}"))
-}
+use tests::{binaries, run_json};
 
 const SCENARIO: [&str; 10] = [
     "--strategy",
