@@ -46,7 +46,9 @@ pub enum ParseErrorKind {
     NotAnInteger { what: &'static str, token: String },
     #[error("the node count {count} is outside 1..={MAX_NODES}")]
     NodeCount { count: u64 },
-    #[error("the resolution must be a positive number of metres per pixel, found {value}")]
+    #[error(
+        "the resolution must be a positive number of metres per pixel (within f32's normal range), found {value}"
+    )]
     Resolution { value: f64 },
     #[error("expected the record of node {expected}, found node id {found}")]
     NodeOutOfOrder { expected: usize, found: u64 },
@@ -179,7 +181,8 @@ fn read_records(file: &str, text: &str, with_offsets: bool) -> Result<Records, P
     t.number("the map width in pixels")?;
     t.number("the map height in pixels")?;
     let (resolution, res_line) = t.number("the resolution (metres per pixel)")?;
-    if resolution <= 0.0 {
+    // The map keeps it as an f32, which must not round it to 0 or ∞.
+    if resolution <= 0.0 || !(resolution as f32).is_normal() {
         return Err(t.error(res_line, ParseErrorKind::Resolution { value: resolution }));
     }
     let (offset_x, offset_y) = if with_offsets {
@@ -321,39 +324,32 @@ fn build(file: &str, records: Records) -> Result<Map, ParseError> {
 pub fn to_graph_format(map: &Map) -> String {
     use std::fmt::Write;
     let res = map.resolution_m_per_px();
-    let px = |v: f32| (v / res).round() as i64;
+    let px = |v: f32| (f64::from(v) / f64::from(res)).round();
     // Pixel coordinates are integers unless an offset made them fractional
     // (ctcv); then they are written with three decimals, which this reader
     // takes and the strict Python one does not.
     let coord = |v: f32| {
         let p = f64::from(v) / f64::from(res);
         if (p - p.round()).abs() < 1e-3 {
-            format!("{}", p.round() as i64)
+            whole(p.round())
         } else {
             format!("{p:.3}")
         }
     };
-    let max_x = map
-        .positions()
-        .iter()
-        .map(|p| px(p.x))
-        .max()
-        .unwrap_or(0)
-        .max(0);
-    let max_y = map
-        .positions()
-        .iter()
-        .map(|p| px(p.y))
-        .max()
-        .unwrap_or(0)
-        .max(0);
+    let max = |of: fn(&Point2<f32>) -> f32| {
+        map.positions()
+            .iter()
+            .map(|p| px(of(p)))
+            .fold(0.0, f64::max)
+    };
+    let (max_x, max_y) = (max(|p| p.x), max(|p| p.y));
     let mut s = String::new();
     let _ = writeln!(
         s,
         "{}\n{}\n{}\n{res}\n0\n0",
         map.node_count(),
-        max_x + 1,
-        max_y + 1
+        whole(max_x + 1.0),
+        whole(max_y + 1.0)
     );
     for u in 0..map.node_count() as NodeId {
         let p = map.position(u);
@@ -366,15 +362,17 @@ pub fn to_graph_format(map: &Map) -> String {
         );
         for (&v, &len) in map.neighbours(u).iter().zip(map.neighbour_lengths(u)) {
             let d = map.position(v) - p;
-            let _ = writeln!(
-                s,
-                "{v}\n{}\n{}",
-                compass(d.x, d.y),
-                (len / res).round() as i64
-            );
+            let _ = writeln!(s, "{v}\n{}\n{}", compass(d.x, d.y), whole(px(len)));
         }
     }
     s
+}
+
+/// A whole number of pixels as the file writes it: every digit, however
+/// large (a valid map may lie 10²⁵ pixels out, past any integer type), and
+/// no sign on zero.
+fn whole(p: f64) -> String {
+    format!("{}", p + 0.0)
 }
 
 /// Compass label of a direction (the format's informative `dir` field; y grows north).
@@ -478,6 +476,47 @@ mod tests {
         assert!(
             text.starts_with("t.graph:1: the node count must be"),
             "{text}"
+        );
+    }
+
+    #[test]
+    fn resolution_must_survive_as_f32() {
+        // 1e-50 m/px is positive as f64 but 0 as f32: every pixel would be
+        // at the origin, every length 0 px (found by review of the fuzz
+        // target's invariants; fuzz/regressions/map_parse/).
+        for res in ["1e-50", "1e-40", "1e39"] {
+            let text = format!("2 0 0 {res} 0 0  0 0 0 1 1 E 1  1 1e48 0 1 0 W 1");
+            let (_, k) = kind(&text);
+            assert!(
+                matches!(k, ParseErrorKind::Resolution { .. }),
+                "{res}: {k:?}"
+            );
+        }
+    }
+
+    #[test]
+    fn writer_takes_coordinates_past_i64() {
+        // A node 10²⁵ px out: the writer used to convert pixels to i64
+        // (saturating) and add 1 for the width, which overflowed (cargo
+        // fuzz, map_parse; fuzz/regressions/map_parse/).
+        let text = "2 0 0 1e-16 0 0  0 0 0 1 1 E 1  1 1e25 0 1 0 W 1";
+        let m = parse_graph("t.graph", text.as_bytes()).unwrap();
+        let written = to_graph_format(&m);
+        let back = parse_graph("t.graph", written.as_bytes()).unwrap();
+        assert_eq!(back.position(1), m.position(1), "{written}");
+        assert!(written.lines().nth(1).unwrap().len() > 20, "{written}");
+    }
+
+    #[test]
+    fn coordinates_are_bounded() {
+        // 10²⁵ m: the f32 edge length (a squared norm) would be infinite.
+        let (line, k) = kind("2 0 0 1 0 0  0 0 0 1 1 E 1  1 1e25 0 1 0 W 1");
+        assert_eq!(
+            (line, k),
+            (
+                1,
+                ParseErrorKind::Structure(StructureError::BadPosition { node: 1 })
+            )
         );
     }
 

@@ -28,6 +28,12 @@ pub const MAX_DEGREE: usize = 15;
 /// no input file can make the loader allocate without limit.
 pub const MAX_NODES: usize = 1024;
 
+/// Largest coordinate (either axis, metres from the map's origin) a node may
+/// have. Far beyond any patrol site, and small enough that every distance
+/// the map computes is finite: `f32` lengths overflow (the Euclidean norm
+/// squares the difference) from about 1.8·10¹⁹ m.
+pub const MAX_COORDINATE_M: f32 = 1e9;
+
 /// Edges shorter than this are refused: a robot would cross them in zero time,
 /// which an event-driven world cannot advance through.
 pub const MIN_EDGE_LENGTH_M: f32 = 1e-3;
@@ -55,7 +61,7 @@ pub enum StructureError {
     },
     #[error("node {node} cannot be reached from node 0 (the graph is disconnected)")]
     Disconnected { node: usize },
-    #[error("node {node} has a position that is not a finite number")]
+    #[error("node {node} has a position that is not a finite number within ±{MAX_COORDINATE_M} m")]
     BadPosition { node: usize },
 }
 
@@ -224,7 +230,8 @@ fn validate(positions: &[Point2<f32>], neighbours: &[Vec<NodeId>]) -> Result<(),
     }
     debug_assert_eq!(neighbours.len(), n, "one neighbour list per node");
     for (u, p) in positions.iter().enumerate() {
-        if !(p.x.is_finite() && p.y.is_finite()) {
+        // `!(a <= b)` also refuses NaN.
+        if !(p.x.abs() <= MAX_COORDINATE_M && p.y.abs() <= MAX_COORDINATE_M) {
             return Err(StructureError::BadPosition { node: u });
         }
     }
@@ -345,6 +352,14 @@ mod tests {
                 neighbour: 7
             }
         );
+        for far in [f32::INFINITY, f32::NAN, 2e19, -1.5e9] {
+            let p = vec![Point2::new(0.0, 0.0), Point2::new(0.0, far)];
+            let e = Map::new("x", p, &[vec![1], vec![0]]).unwrap_err();
+            assert_eq!(e, StructureError::BadPosition { node: 1 }, "{far}");
+        }
+        let p = vec![Point2::new(0.0, 0.0), Point2::new(-1e9, 1e9)];
+        let m = Map::new("x", p, &[vec![1], vec![0]]).unwrap();
+        assert!(m.diameter().is_finite());
         let same = vec![Point2::new(0.0, 0.0), Point2::new(0.0, 0.0)];
         let e = Map::new("x", same, &[vec![1], vec![0]]).unwrap_err();
         assert!(matches!(e, StructureError::ZeroLengthEdge { .. }));

@@ -10,6 +10,7 @@
 //! unused edges are self-loops on the spare row, so their messages land on a
 //! row no action reads, and every real row sees exactly its real edges.
 
+mod check;
 mod model;
 
 pub mod contract;
@@ -320,8 +321,13 @@ impl Policy {
                 .set_input(k, TValue::from_const(t.clone()))
                 .map_err(run_err)?;
         }
-        let result = self.state.exec().and_then(|()| {
-            let out = self.state.output(0)?;
+        // Behind `catch_unwind`, as loading is: a file that loads can still
+        // make tract panic when it runs (where panics unwind, that is an
+        // error, and MAGEC falls back for the decision).
+        let (state, probabilities) = (&mut self.state, &mut self.probabilities);
+        let result = guarded(|| {
+            state.exec()?;
+            let out = state.output(0)?;
             let view = out.try_as_plain_ram()?;
             let p = view.as_slice::<f32>()?;
             if p.len() != MAX_DEGREE {
@@ -330,13 +336,23 @@ impl Policy {
                     p.len()
                 )));
             }
-            self.probabilities.copy_from_slice(p);
+            probabilities.copy_from_slice(p);
             Ok(())
         });
         // Always end the turn, so tract lets go of the inputs.
-        let reset = self.state.reset_turn();
+        let reset = guarded(|| self.state.reset_turn());
         result.and(reset).map_err(run_err)
     }
+}
+
+/// `f`, with a panic inside it turned into an error.
+fn guarded<R>(f: impl FnOnce() -> TractResult<R>) -> TractResult<R> {
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)).unwrap_or_else(|panic| {
+        Err(TractError::msg(format!(
+            "tract panicked: {}",
+            model::panic_message(&panic)
+        )))
+    })
 }
 
 /// Overwrites tensor `t` in place through `f`. `make_mut` copies only if

@@ -1,8 +1,11 @@
 //! Loading an exported actor: read the file, check its metadata and its
-//! inputs against [`contract`], then let tract build a plan for this map's
-//! padded sizes once. Everything a file can get wrong ends in a
-//! [`PolicyError`]; tract's loader is called behind `catch_unwind` so that a
-//! malformed graph that makes it panic is an error too.
+//! inputs against [`contract`] and its graph ([`check`]: the operators the
+//! exporter writes, with every name, axis and constant index tract would
+//! trust), then let tract build a plan for this map's padded sizes once.
+//! Everything a file can get wrong ends in a [`PolicyError`]; tract's loader
+//! is also called behind `catch_unwind`, so that a malformed graph the check
+//! lets through and that makes tract panic is an error too, where panics
+//! unwind.
 
 use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::path::Path;
@@ -13,8 +16,8 @@ use prost::Message;
 use tract_onnx::pb;
 use tract_onnx::prelude::*;
 
-use super::contract;
 use super::{Capacity, PolicyError};
+use super::{check, contract};
 use crate::map::MAX_DEGREE;
 use crate::observation::{EDGE_FEATURES, NODE_FEATURES, OBSERVATION_VERSION};
 
@@ -91,6 +94,10 @@ impl Model {
         })?;
         let info = read_info(&proto, origin, bytes.len())?;
         check_interface(&proto, origin)?;
+        check::check_graph(&proto).map_err(|problem| PolicyError::Graph {
+            origin: origin_s.clone(),
+            problem,
+        })?;
         let plan = catch_unwind(AssertUnwindSafe(|| optimise(&proto, capacity)))
             .map_err(|panic| PolicyError::Graph {
                 origin: origin_s.clone(),
@@ -124,7 +131,7 @@ impl Model {
     }
 }
 
-fn panic_message(panic: &Box<dyn std::any::Any + Send>) -> String {
+pub(super) fn panic_message(panic: &Box<dyn std::any::Any + Send>) -> String {
     panic
         .downcast_ref::<&str>()
         .map(|s| s.to_string())

@@ -1,0 +1,515 @@
+//! The actor graph, checked on our side before tract sees it.
+//!
+//! tract trusts its input in places: an index, an axis or a name that a
+//! well-formed ONNX file cannot have makes it panic (found by `cargo fuzz`,
+//! `fuzz/README.md`: a slice index out of bounds while it folds a constant
+//! `Gather`, an `Unsqueeze` axis past the output's rank, a graph output no
+//! node produces). The loader's `catch_unwind` guard catches those where
+//! panics unwind, but a build may abort on a panic instead, so a file that
+//! would reach them is refused here, with an error that says why. So is a
+//! weight that is not a finite number, which no exporter writes: it makes
+//! tract's `QuantizeLinear` overflow an `i32` when the plan runs.
+//!
+//! The check walks the nodes in file order (ONNX requires topological
+//! order) and knows every tensor's rank, and where they are constant its
+//! dimensions and integer values. It accepts exactly the operators the
+//! exporter writes (`model_export::export`), each with its number of inputs
+//! and outputs, and checks every axis, index, shape and range operand that
+//! tract would use unchecked. It is no second type checker: dimensions that
+//! depend on the observation are left to tract, which reports a mismatch as
+//! an error.
+
+use std::collections::HashMap;
+
+use tract_onnx::pb;
+use tract_onnx::pb::tensor_proto::DataType;
+
+/// Most nodes plus initializers a graph may have (the shipped actors have a
+/// few hundred).
+const MAX_ITEMS: usize = 10_000;
+
+/// Most elements a `Range` with constant operands may produce (tract folds
+/// it into a constant at load).
+const MAX_RANGE_LEN: i64 = 1 << 20;
+
+/// Default-domain opsets accepted (the exporter writes 17; from 13 on,
+/// `Unsqueeze` takes its axes as an input).
+const OPSETS: std::ops::RangeInclusive<i64> = 13..=21;
+
+/// What is known of a tensor while walking the graph.
+#[derive(Clone, Debug, Default)]
+struct Known {
+    rank: usize,
+    /// Every dimension, when all are constant.
+    dims: Option<Vec<i64>>,
+    /// The values of a constant integer tensor (row-major).
+    ints: Option<Vec<i64>>,
+}
+
+impl Known {
+    fn of_rank(rank: usize) -> Known {
+        Known {
+            rank,
+            ..Known::default()
+        }
+    }
+}
+
+/// Checks `proto`'s graph, whose inputs and outputs are already the
+/// contract's by name, type and rank (`check_interface`). The error names
+/// the node or tensor.
+pub(super) fn check_graph(proto: &pb::ModelProto) -> Result<(), String> {
+    let opset = proto
+        .opset_import
+        .iter()
+        .find(|o| o.domain.is_empty() || o.domain == "ai.onnx")
+        .map(|o| o.version)
+        .ok_or("no default-domain opset")?;
+    if !OPSETS.contains(&opset) {
+        return Err(format!(
+            "opset {opset}; this build reads {}..={}",
+            OPSETS.start(),
+            OPSETS.end()
+        ));
+    }
+    let graph = proto.graph.as_ref().ok_or("no graph")?;
+    if graph.node.len() + graph.initializer.len() > MAX_ITEMS {
+        return Err(format!("more than {MAX_ITEMS} nodes and weights"));
+    }
+    let mut known: HashMap<&str, Known> = HashMap::new();
+    for input in &graph.input {
+        let rank = input
+            .r#type
+            .as_ref()
+            .and_then(|t| t.value.as_ref())
+            .and_then(|pb::type_proto::Value::TensorType(t)| t.shape.as_ref())
+            .map_or(0, |s| s.dim.len());
+        define(&mut known, &input.name, Known::of_rank(rank))?;
+    }
+    for t in &graph.initializer {
+        let k = initializer(t).map_err(|e| format!("weight {:?}: {e}", t.name))?;
+        // An initializer may also be listed as a graph input (a default
+        // value); the initializer's facts win.
+        known.insert(&t.name, k);
+    }
+    for (i, node) in graph.node.iter().enumerate() {
+        let out = check_node(node, &known)
+            .map_err(|e| format!("node {i} ({} {:?}): {e}", node.op_type, node.name))?;
+        define(&mut known, &node.output[0], out)?;
+    }
+    for output in &graph.output {
+        let k = known
+            .get(output.name.as_str())
+            .ok_or_else(|| format!("output {:?} is produced by no node", output.name))?;
+        if k.rank != 2 {
+            return Err(format!(
+                "output {:?} has rank {}, expected 2",
+                output.name, k.rank
+            ));
+        }
+    }
+    Ok(())
+}
+
+fn define<'a>(known: &mut HashMap<&'a str, Known>, name: &'a str, k: Known) -> Result<(), String> {
+    if name.is_empty() {
+        return Err("a tensor without a name".into());
+    }
+    if known.insert(name, k).is_some() {
+        return Err(format!("tensor {name:?} is defined twice"));
+    }
+    Ok(())
+}
+
+/// An initializer's facts, after checking that its data is what its type
+/// and dimensions say (tract would index or allocate by them).
+fn initializer(t: &pb::TensorProto) -> Result<Known, String> {
+    if t.data_location == Some(pb::tensor_proto::DataLocation::External as i32) {
+        return Err("stored outside the file".into());
+    }
+    let mut count: i64 = 1;
+    for &d in &t.dims {
+        if d < 0 {
+            return Err(format!("negative dimension {d}"));
+        }
+        count = count
+            .checked_mul(d)
+            .filter(|&c| c <= i64::from(u32::MAX))
+            .ok_or("too many elements")?;
+    }
+    let count = count as usize;
+    let dtype = DataType::try_from(t.data_type).map_err(|_| "unknown element type")?;
+    let (size, typed) = match dtype {
+        DataType::Float => (4, t.float_data.len()),
+        DataType::Int64 => (8, t.int64_data.len()),
+        DataType::Int8 | DataType::Uint8 => (1, t.int32_data.len()),
+        other => return Err(format!("element type {}", other.as_str_name())),
+    };
+    let found = if t.raw_data.is_empty() {
+        typed
+    } else {
+        if typed != 0 {
+            return Err("data both raw and typed".into());
+        }
+        if !t.raw_data.len().is_multiple_of(size) {
+            return Err(format!(
+                "{} raw bytes for {size}-byte elements",
+                t.raw_data.len()
+            ));
+        }
+        t.raw_data.len() / size
+    };
+    if found != count {
+        return Err(format!("{found} elements for dimensions {:?}", t.dims));
+    }
+    // The exporter writes finite weights only. An infinite one (a flipped
+    // exponent bit) makes activations infinite, and tract's QuantizeLinear
+    // adds its zero point to the saturated `i32` of an infinite product:
+    // overflow (a panic with overflow checks, a wrapped value without).
+    if dtype == DataType::Float {
+        let finite = if t.raw_data.is_empty() {
+            t.float_data.iter().all(|v| v.is_finite())
+        } else {
+            t.raw_data
+                .chunks_exact(4)
+                .all(|b| f32::from_le_bytes(b.try_into().expect("4 bytes")).is_finite())
+        };
+        if !finite {
+            return Err("a weight is NaN or infinite".into());
+        }
+    }
+    let ints = (dtype == DataType::Int64 && count <= 64).then(|| {
+        if t.raw_data.is_empty() {
+            t.int64_data.clone()
+        } else {
+            t.raw_data
+                .chunks_exact(8)
+                .map(|b| i64::from_le_bytes(b.try_into().expect("8 bytes")))
+                .collect()
+        }
+    });
+    Ok(Known {
+        rank: t.dims.len(),
+        dims: Some(t.dims.clone()),
+        ints,
+    })
+}
+
+/// The `axis` of a node, given the rank it indexes (`default` if absent).
+fn axis(node: &pb::NodeProto, default: i64, rank: usize) -> Result<usize, String> {
+    let value = match node.attribute.iter().find(|a| a.name == "axis") {
+        None => default,
+        Some(a) if a.r#type == pb::attribute_proto::AttributeType::Int as i32 => a.i,
+        Some(_) => return Err("attribute axis is not an integer".into()),
+    };
+    normalise(value, rank).ok_or_else(|| format!("axis {value} outside rank {rank}"))
+}
+
+/// `axis` (negative counts from the end) as an index below `rank`.
+fn normalise(axis: i64, rank: usize) -> Option<usize> {
+    let rank = rank as i64;
+    let a = if axis < 0 { axis + rank } else { axis };
+    (0..rank).contains(&a).then_some(a as usize)
+}
+
+/// Rank of a numpy-style broadcast.
+fn broadcast(inputs: &[&Known]) -> usize {
+    inputs.iter().map(|k| k.rank).max().unwrap_or(0)
+}
+
+fn check_node(node: &pb::NodeProto, known: &HashMap<&str, Known>) -> Result<Known, String> {
+    if !(node.domain.is_empty() || node.domain == "ai.onnx") {
+        return Err(format!("domain {:?}", node.domain));
+    }
+    let (min_in, max_in) = match node.op_type.as_str() {
+        "Add" | "Equal" | "Gather" | "MatMul" | "Mul" | "Reshape" | "Unsqueeze" => (2, 2),
+        "Cast" | "Identity" | "Relu" | "Shape" | "Softmax" => (1, 1),
+        "Range" | "Where" => (3, 3),
+        "DequantizeLinear" | "QuantizeLinear" => (2, 3),
+        "LayerNormalization" => (2, 3),
+        "MatMulInteger" => (2, 4),
+        "Concat" => (1, usize::MAX),
+        other => return Err(format!("operator {other:?} is not one the exporter writes")),
+    };
+    if !(min_in..=max_in).contains(&node.input.len()) {
+        return Err(format!("{} inputs", node.input.len()));
+    }
+    if node.output.len() != 1 {
+        return Err(format!("{} outputs, expected 1", node.output.len()));
+    }
+    let inputs: Vec<&Known> = node
+        .input
+        .iter()
+        .map(|name| {
+            known
+                .get(name.as_str())
+                .ok_or_else(|| format!("input {name:?} is defined by no earlier node"))
+        })
+        .collect::<Result<_, _>>()?;
+    let rank = |i: usize| inputs[i].rank;
+    Ok(match node.op_type.as_str() {
+        "Add" | "Equal" | "Mul" | "Where" => Known::of_rank(broadcast(&inputs)),
+        "Cast" | "Relu" => Known::of_rank(rank(0)),
+        "Identity" => inputs[0].clone(),
+        "Softmax" => {
+            axis(node, -1, rank(0))?;
+            Known::of_rank(rank(0))
+        }
+        "LayerNormalization" => {
+            axis(node, -1, rank(0))?;
+            Known::of_rank(rank(0))
+        }
+        "DequantizeLinear" | "QuantizeLinear" => {
+            if inputs[1].rank == 1 {
+                axis(node, 1, rank(0))?;
+            } else if inputs[1].rank > 1 {
+                return Err("a scale of rank above 1".into());
+            }
+            Known::of_rank(rank(0))
+        }
+        "Shape" => {
+            if node
+                .attribute
+                .iter()
+                .any(|a| a.name == "start" || a.name == "end")
+            {
+                return Err("Shape with start or end".into());
+            }
+            Known {
+                rank: 1,
+                dims: Some(vec![rank(0) as i64]),
+                ints: None,
+            }
+        }
+        "Gather" => gather(node, inputs[0], inputs[1])?,
+        "Unsqueeze" => {
+            let axes = inputs[1].ints.as_ref().ok_or("axes are not a constant")?;
+            let out = rank(0) + axes.len();
+            let mut seen = vec![false; out];
+            for &a in axes {
+                let i = normalise(a, out).ok_or_else(|| format!("axis {a} outside rank {out}"))?;
+                if std::mem::replace(&mut seen[i], true) {
+                    return Err(format!("axis {a} twice"));
+                }
+            }
+            Known::of_rank(out)
+        }
+        "Reshape" => {
+            let shape = inputs[1]
+                .ints
+                .as_ref()
+                .ok_or("the shape is not a constant")?;
+            if inputs[1].rank != 1 {
+                return Err("the shape is not a vector".into());
+            }
+            if shape.iter().filter(|&&d| d == -1).count() > 1 || shape.iter().any(|&d| d < -1) {
+                return Err(format!("shape {shape:?}"));
+            }
+            if shape
+                .iter()
+                .enumerate()
+                .any(|(i, &d)| d == 0 && i >= rank(0))
+            {
+                return Err(format!(
+                    "shape {shape:?} copies a dimension the input lacks"
+                ));
+            }
+            Known::of_rank(shape.len())
+        }
+        "Range" => {
+            if inputs.iter().any(|k| k.rank != 0) {
+                return Err("operands are not scalars".into());
+            }
+            if let Some(delta) = inputs[2].ints.as_ref().and_then(|v| v.first()) {
+                if *delta == 0 {
+                    return Err("step 0".into());
+                }
+                if let (Some(start), Some(limit)) = (
+                    inputs[0].ints.as_ref().and_then(|v| v.first()),
+                    inputs[1].ints.as_ref().and_then(|v| v.first()),
+                ) {
+                    let len = (i128::from(*limit) - i128::from(*start)) / i128::from(*delta);
+                    if len > i128::from(MAX_RANGE_LEN) {
+                        return Err(format!("{len} elements"));
+                    }
+                }
+            }
+            Known::of_rank(1)
+        }
+        "MatMul" | "MatMulInteger" => {
+            let (a, b) = (rank(0), rank(1));
+            if a == 0 || b == 0 {
+                return Err("a scalar operand".into());
+            }
+            for zero_point in inputs.iter().skip(2) {
+                if zero_point.rank > 1 {
+                    return Err("a zero point of rank above 1".into());
+                }
+            }
+            Known::of_rank(match (a, b) {
+                (1, 1) => 0,
+                (1, b) => b - 1,
+                (a, 1) => a - 1,
+                (a, b) => a.max(b),
+            })
+        }
+        "Concat" => {
+            let r = rank(0);
+            if inputs.iter().any(|k| k.rank != r) {
+                return Err("inputs of different ranks".into());
+            }
+            if !node.attribute.iter().any(|a| a.name == "axis") {
+                return Err("no axis".into());
+            }
+            axis(node, 0, r)?;
+            Known::of_rank(r)
+        }
+        _ => unreachable!("operators are matched above"),
+    })
+}
+
+/// `Gather`: the axis within the data's rank and, where both are
+/// constant, every index within the gathered dimension (tract folds a
+/// constant `Gather` without a bounds check).
+fn gather(node: &pb::NodeProto, data: &Known, indices: &Known) -> Result<Known, String> {
+    if data.rank == 0 {
+        return Err("gathers from a scalar".into());
+    }
+    let a = axis(node, 0, data.rank)?;
+    if let (Some(dims), Some(values)) = (&data.dims, &indices.ints) {
+        let len = dims[a];
+        if let Some(bad) = values.iter().find(|&&i| !(-len..len).contains(&i)) {
+            return Err(format!("index {bad} outside 0..{len}"));
+        }
+    }
+    Ok(Known::of_rank(data.rank + indices.rank - 1))
+}
+
+#[cfg(test)]
+mod tests {
+    use prost::Message;
+
+    use super::*;
+    use crate::policy::SHIPPED_MODELS;
+
+    fn shipped(name: &str) -> pb::ModelProto {
+        let (_, bytes) = SHIPPED_MODELS.iter().find(|(n, _)| *n == name).unwrap();
+        pb::ModelProto::decode(*bytes).unwrap()
+    }
+
+    fn nodes(m: &mut pb::ModelProto) -> &mut Vec<pb::NodeProto> {
+        &mut m.graph.as_mut().unwrap().node
+    }
+
+    fn initializer_mut<'a>(m: &'a mut pb::ModelProto, name: &str) -> &'a mut pb::TensorProto {
+        let g = m.graph.as_mut().unwrap();
+        g.initializer.iter_mut().find(|t| t.name == name).unwrap()
+    }
+
+    /// Replaces the int64 constant named by input `k` of the first `op`.
+    fn set_constant(m: &mut pb::ModelProto, op: &str, k: usize, values: &[i64]) {
+        let name = nodes(m).iter().find(|n| n.op_type == op).unwrap().input[k].clone();
+        let t = initializer_mut(m, &name);
+        t.dims = if t.dims.is_empty() {
+            vec![]
+        } else {
+            vec![values.len() as i64]
+        };
+        t.raw_data.clear();
+        t.int64_data = values.to_vec();
+    }
+
+    fn refused(m: &pb::ModelProto, expected: &str) {
+        let e = check_graph(m).unwrap_err();
+        assert!(e.contains(expected), "{e}");
+    }
+
+    #[test]
+    fn the_shipped_actors_pass() {
+        for (name, _) in SHIPPED_MODELS {
+            check_graph(&shipped(name)).unwrap_or_else(|e| panic!("{name}: {e}"));
+        }
+    }
+
+    /// The three inputs that made tract 0.23.10 panic under `cargo fuzz`
+    /// (fuzz/regressions/model_load/), rebuilt from a shipped actor.
+    #[test]
+    fn what_made_tract_panic_is_refused() {
+        // Gather(Shape(node_features), 11): folded without a bounds check.
+        let mut m = shipped("magec-lean");
+        set_constant(&mut m, "Gather", 1, &[11]);
+        refused(&m, "index 11 outside 0..2");
+        // Unsqueeze past the output's rank: tract's shape insert panics.
+        let mut m = shipped("magec-lean");
+        set_constant(&mut m, "Unsqueeze", 1, &[5]);
+        refused(&m, "axis 5 outside rank 2");
+        // A graph output no node produces: tract indexes a map by its name.
+        let mut m = shipped("magec-lean");
+        let out = m.graph.as_mut().unwrap().output.last_mut().unwrap();
+        out.name.push('x');
+        refused(&m, "is produced by no node");
+    }
+
+    #[test]
+    fn structure_is_checked() {
+        let mut m = shipped("magec-lean-int8");
+        nodes(&mut m)[3].op_type = "Loop".into();
+        refused(&m, "\"Loop\" is not one the exporter writes");
+        let mut m = shipped("magec-lean");
+        nodes(&mut m)[5].input.pop();
+        refused(&m, "1 inputs");
+        let mut m = shipped("magec-lean");
+        let late = nodes(&mut m).last().unwrap().output[0].clone();
+        nodes(&mut m)[2].input[0] = late;
+        refused(&m, "defined by no earlier node");
+        let mut m = shipped("magec-lean");
+        let first = nodes(&mut m)[0].output[0].clone();
+        nodes(&mut m)[1].output[0] = first;
+        refused(&m, "defined twice");
+        let mut m = shipped("magec-lean");
+        m.opset_import[0].version = 11;
+        refused(&m, "opset 11");
+        let mut m = shipped("magec-lean");
+        set_constant(&mut m, "Reshape", 1, &[-1, -1]);
+        refused(&m, "shape [-1, -1]");
+    }
+
+    #[test]
+    fn weights_match_their_dimensions() {
+        let mut m = shipped("magec-lean");
+        let name = nodes(&mut m)
+            .iter()
+            .find(|n| n.op_type == "MatMul")
+            .unwrap()
+            .input[1]
+            .clone();
+        let w = initializer_mut(&mut m, &name);
+        let dims = w.dims.clone();
+        w.dims[0] += 1;
+        refused(&m, "elements for dimensions");
+        let w = initializer_mut(&mut m, &name);
+        w.dims[0] = -1;
+        refused(&m, "negative dimension");
+        let w = initializer_mut(&mut m, &name);
+        w.dims = vec![1 << 40, 1 << 40];
+        refused(&m, "too many elements");
+        let w = initializer_mut(&mut m, &name);
+        w.dims = dims;
+        w.data_type = DataType::Bfloat16 as i32;
+        refused(&m, "element type BFLOAT16");
+        // An infinite LayerNorm gain (fuzz/regressions/model_load/).
+        let w = initializer_mut(&mut m, &name);
+        w.data_type = DataType::Float as i32;
+        w.raw_data[4..8].copy_from_slice(&f32::INFINITY.to_le_bytes());
+        refused(&m, "NaN or infinite");
+    }
+
+    #[test]
+    fn ranks_and_axes() {
+        assert_eq!(normalise(-1, 2), Some(1));
+        assert_eq!(normalise(2, 2), None);
+        assert_eq!(normalise(-3, 2), None);
+        assert_eq!(normalise(i64::MIN, 2), None);
+        assert_eq!(normalise(0, 0), None);
+    }
+}

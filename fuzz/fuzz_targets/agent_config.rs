@@ -1,0 +1,8 @@
+//! `agent_config`: see `magec_fuzz::agent_config` (fuzz/src/lib.rs) for what is checked.
+#![no_main]
+
+use libfuzzer_sys::fuzz_target;
+
+fuzz_target!(|data: &[u8]| {
+    let _ = magec_fuzz::agent_config(data);
+});
