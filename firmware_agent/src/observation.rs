@@ -448,6 +448,7 @@ impl Observer {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proto::{Body, MONITOR_ID};
 
     /// 0 — 1 — 2 in a row, 2 m then 4 m.
     fn line() -> Map {
@@ -567,5 +568,81 @@ mod tests {
         o.build(&m, &b, 1.0, 2, &[true; 40], &peers).unwrap();
         assert_eq!(o.nodes, 40 + 32);
         assert_eq!(o.action_count(), 3);
+    }
+
+    /// A perception that sees the given peers and nothing else.
+    struct Sees(Vec<KnownAgent>);
+
+    impl Perception for Sees {
+        fn visible_nodes(&self, _: &mut dyn FnMut(NodeId, f64)) {}
+        fn visible_peers(&self, f: &mut dyn FnMut(AgentId, Location)) {
+            for p in &self.0 {
+                f(p.id, p.location);
+            }
+        }
+    }
+
+    /// The rows each agent row after the ego's is joined to, with the
+    /// (normalised) lengths of those edges.
+    fn peer_rows(o: &Observation, map_nodes: usize) -> Vec<Vec<(usize, f32)>> {
+        (map_nodes + 1..o.nodes)
+            .map(|row| {
+                (0..o.edges)
+                    .filter(|&e| o.edge_source[e] as usize == row)
+                    .map(|e| {
+                        (
+                            o.edge_target[e] as usize,
+                            o.edge_features[e * EDGE_FEATURES],
+                        )
+                    })
+                    .collect()
+            })
+            .collect()
+    }
+
+    /// Out of sight, a peer is placed where its last report puts it: on the
+    /// edge it left on, as far as the fleet speed took it since (dead
+    /// reckoning), or at the edge's end once it must have arrived; not at
+    /// all when the report is older than the cut-off or the peer is known
+    /// to be gone; and a peer in sight is placed where it is seen, once.
+    #[test]
+    fn the_observer_places_peers_by_report_age_and_fate() {
+        let m = line(); // 0 —2 m— 1 —4 m— 2
+        let now = 200.0;
+        let mut b = Belief::with_fleet(3, 6);
+        let intent = |node, next, time_s| Body::Intent { node, next, time_s };
+        // Peer 1 left 1 for 2 two seconds ago: 2 m along the 4 m edge.
+        b.note_peer(1, &intent(1, 2, now - 2.0), now);
+        // Peer 2 left 0 for 1 twelve seconds ago: the 2 m edge is behind it.
+        b.note_peer(2, &intent(0, 1, now - 12.0), now);
+        // Peer 3's report is older than the cut-off.
+        b.note_peer(3, &intent(1, 0, now - PEER_REPORT_MAX_AGE_S - 1.0), now);
+        // Peer 4 reported recently but is known to be gone.
+        b.note_peer(4, &intent(2, 1, now - 1.0), now);
+        b.note_peer(MONITOR_ID, &Body::AttritionNotice { lost: 4 }, now);
+        // Peer 5 is in sight at node 0, and has an old report elsewhere.
+        b.note_peer(5, &intent(2, 1, now - 3.0), now);
+        let seen = KnownAgent {
+            id: 5,
+            location: Location::AtNode(0),
+        };
+        let mut observer = Observer::new(ObservationLimits::default(), 1.0);
+        let o = observer
+            .observe(&m, &b, now, 0, 1, &Sees(vec![seen]))
+            .unwrap();
+        // Rows: 3 map, the ego, then peer 5 (seen), peer 1, peer 2.
+        assert_eq!(o.nodes, 3 + 1 + 3);
+        let rows = peer_rows(o, 3);
+        // Lengths are min–max normalised by the longest edge (4 m).
+        // Seen peer 5 at node 0: joined to 0 (0 m) and its neighbour 1 (2 m).
+        assert_eq!(rows[0], vec![(0, 0.0), (1, 0.5)]);
+        // Peer 1 at (4, 0) on 1–2: 2 m from each end.
+        assert_eq!(rows[1], vec![(1, 0.5), (2, 0.5)]);
+        // Peer 2 has arrived at 1: joined to 1 and its neighbours 0 and 2.
+        assert_eq!(rows[2], vec![(1, 0.0), (0, 0.5), (2, 1.0)]);
+        // Just inside the cut-off, peer 3 is placed (it has arrived at 0).
+        b.note_peer(3, &intent(1, 0, now - PEER_REPORT_MAX_AGE_S + 1.0), now);
+        let o = observer.observe(&m, &b, now, 0, 1, &Sees(vec![])).unwrap();
+        assert_eq!(o.nodes, 3 + 1 + 4, "peers 1, 2, 3 and 5 (by report)");
     }
 }

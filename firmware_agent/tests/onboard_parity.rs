@@ -29,13 +29,26 @@ const FIXTURE: &str = concat!(
     "/tests/fixtures/int8-decision.json"
 );
 
-// The probabilities must be bit-identical to the recorded x86-64 ones, not
-// merely close: they were when this was written (max |Δp| = 0 between the
-// development machine's x86-64 Xeon and aarch64 under qemu-aarch64), though
-// the int8 file computes most of its layers in f32 (README "The onboard
-// policy") and tract picks its f32 kernels per CPU. Should some CPU's
-// kernels round differently, the failure prints the per-slot differences;
-// a different decision is never acceptable.
+/// How far this build's probabilities may be from the recorded ones. The
+/// decision itself must be the same; the fixture is chosen with a clear
+/// winner ([`MIN_MARGIN`]) so that it can be.
+///
+/// The int8 file computes its graph layers in f32 with kernels tract picks
+/// per CPU (vendor, SSE/AVX2/AVX-512, NEON), which may sum the same products
+/// in another order: an activation then moves by at most `2·γ_K·Σ|terms|`
+/// (`K ≤ 96`, `u = 2⁻²⁴`), about 1e-5 of its magnitude. The selector's
+/// uint8 quantisation absorbs that unless an activation lies that close to
+/// a rounding boundary, where it moves by one step instead. Measured on this
+/// fixture by scaling every input by a random factor within `1 ± ε`, 300
+/// times: at ε = 1e-4 no probability changed at all; at ε = 1e-3, 14 trials
+/// crossed a boundary and moved a probability by 0.9e-3 to 2.3e-3. The
+/// tolerance allows about two such crossings. Measured against the
+/// fixture (recorded on an AMD EPYC with AVX2): bit-identical with each
+/// `TRACT_X86_KIND` cohort, with an AVX2 CPU under qemu and with aarch64
+/// under qemu; one ulp (6e-8) away with an SSE-only CPU under qemu, which
+/// a bit-for-bit comparison would have failed (README, "The onboard
+/// policy").
+const PROBABILITY_TOLERANCE: f32 = 5e-3;
 
 /// The map the observation is taken on.
 const MAP: &str = "cumberland";
@@ -175,7 +188,7 @@ fn int8_decision_matches_the_recorded_x86_64_output() {
     println!("this build: {p:?}\nrecorded:   {:?}", fx.probabilities);
     assert_eq!(action, fx.action, "a different decision than x86-64's");
     assert!(
-        identical,
+        max_diff <= PROBABILITY_TOLERANCE,
         "probabilities differ from x86-64's by up to {max_diff:e} (per slot: {diffs:?})"
     );
 }

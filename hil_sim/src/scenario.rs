@@ -161,8 +161,13 @@ impl Scenario {
 
     /// Loads the map and places the robots.
     pub fn prepare(&self) -> Result<(Map, FleetPlan, Vec<Start>), ScenarioError> {
+        self.prepare_on(map::load(&self.map)?)
+    }
+
+    /// Places the robots on `map`, a map held in memory (a generated one):
+    /// `self.map` only names it.
+    pub fn prepare_on(&self, map: Map) -> Result<(Map, FleetPlan, Vec<Start>), ScenarioError> {
         self.check()?;
-        let map = map::load(&self.map)?;
         let tour = Tour::solve(&map, DEFAULT_RESTARTS, FLEET_TOUR_SEED);
         let starts = self.starts(&map, &tour)?;
         let origins = starts
@@ -265,8 +270,14 @@ impl Scenario {
     /// Runs the scenario. With `record_series` the output holds one sample
     /// per simulated second.
     pub fn run(&self, record_series: bool) -> Result<RunOutput, ScenarioError> {
+        self.run_on(map::load(&self.map)?, record_series)
+    }
+
+    /// Runs the scenario on `map`, a map held in memory (`self.map` only
+    /// names it).
+    pub fn run_on(&self, map: Map, record_series: bool) -> Result<RunOutput, ScenarioError> {
         let started = Instant::now();
-        let (map, plan, starts) = self.prepare()?;
+        let (map, plan, starts) = self.prepare_on(map)?;
         let robots = starts
             .into_iter()
             .enumerate()

@@ -3,12 +3,12 @@
 //! Every field has a default (the `lean` preset's training); unknown fields
 //! are errors, so a misspelt key cannot silently fall back to a default.
 
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 use crate::env::EnvConfig;
 
 /// Which training graphs to draw.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum GraphKind {
     /// The paper's training map statistics (8 × 6 lattice, 40 nodes, 56 edges).
@@ -19,7 +19,7 @@ pub enum GraphKind {
     Mixed,
 }
 
-#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct GraphConfig {
     pub kind: GraphKind,
@@ -43,7 +43,7 @@ impl Default for GraphConfig {
     }
 }
 
-#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct EnvSection {
     /// Robots per episode: drawn uniformly from `agents..=agents_max`.
@@ -97,7 +97,7 @@ impl EnvSection {
 }
 
 /// PPO settings; per-second discounting because decisions are irregular.
-#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PpoSection {
     /// Discount per second of patrol time (`γ^Δt`).
@@ -137,7 +137,7 @@ impl Default for PpoSection {
 }
 
 /// A whole training run.
-#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TrainConfig {
     /// `lean` or `paper`.
@@ -146,11 +146,43 @@ pub struct TrainConfig {
     pub updates: usize,
     /// Episodes collected (in parallel, in lock-step) per PPO update.
     pub episodes_per_update: usize,
-    /// Greedy evaluation on Cumberland every this many updates (0: never).
+    /// Score on the validation set every this many updates (0: never; the
+    /// last update is always scored when this is not 0).
     pub eval_every: usize,
+    /// Write the resumable checkpoint every this many updates (and after
+    /// the last one).
+    pub checkpoint_every: usize,
+    /// Threads that collect the episodes of an update (each runs its share
+    /// in lock-step with its own sampling stream). Results depend on it, so
+    /// it is part of the configuration; 1 collects on the calling thread.
+    pub rollout_threads: usize,
     pub env: EnvSection,
     pub graphs: GraphConfig,
     pub ppo: PpoSection,
+    pub validation: ValidationSection,
+}
+
+/// The validation set (`crate::validation`): synthetic graphs of the
+/// training families on seeds training never draws, with several fleet
+/// sizes.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ValidationSection {
+    /// Graphs in the set.
+    pub graphs: usize,
+    /// Fleet sizes, each run on every graph.
+    pub agents: Vec<usize>,
+    pub duration_s: f64,
+}
+
+impl Default for ValidationSection {
+    fn default() -> Self {
+        ValidationSection {
+            graphs: 4,
+            agents: vec![2, 4, 6],
+            duration_s: 1800.0,
+        }
+    }
 }
 
 impl Default for TrainConfig {
@@ -161,9 +193,12 @@ impl Default for TrainConfig {
             updates: 60,
             episodes_per_update: 4,
             eval_every: 10,
+            checkpoint_every: 5,
+            rollout_threads: 2,
             env: EnvSection::default(),
             graphs: GraphConfig::default(),
             ppo: PpoSection::default(),
+            validation: ValidationSection::default(),
         }
     }
 }
@@ -221,6 +256,9 @@ impl TrainConfig {
                 &format!("must be \"lean\" or \"paper\", not {:?}", self.preset),
             );
         }
+        if self.rollout_threads == 0 {
+            return bad("rollout_threads", "must be at least 1");
+        }
         if self.updates == 0 || self.episodes_per_update == 0 {
             return bad("updates", "and episodes_per_update must be at least 1");
         }
@@ -249,8 +287,18 @@ impl TrainConfig {
         if self.graphs.max_nodes.max(40) > self.env.critic_max_nodes {
             return bad(
                 "env.critic_max_nodes",
-                "must hold the largest training graph (and 40 for Cumberland)",
+                "must hold the largest training graph (and 40, the lattice's)",
             );
+        }
+        let v = &self.validation;
+        if v.agents.is_empty() != (v.graphs == 0) || v.agents.contains(&0) {
+            return bad(
+                "validation.agents",
+                "must list fleet sizes of at least 1 robot when validation.graphs is not 0",
+            );
+        }
+        if !(v.duration_s.is_finite() && v.duration_s > 0.0) {
+            return bad("validation.duration_s", "must be positive");
         }
         Ok(())
     }

@@ -71,7 +71,7 @@ impl EnvConfig {
     /// Width of [`PatrolEnv::global_state`].
     pub fn state_dim(&self) -> usize {
         let n = self.critic_max_nodes;
-        2 * n + n * n + 1
+        3 * n + n * n + 1
     }
 }
 
@@ -250,7 +250,7 @@ impl<'m> PatrolEnv<'m> {
             });
         }
         self.build_observation(agent)?;
-        self.build_state();
+        self.build_state(agent);
         Ok(Step::Decide { agent, closed })
     }
 
@@ -283,14 +283,17 @@ impl<'m> PatrolEnv<'m> {
 
     /// The critic's view of the whole world (ground truth, centralised
     /// training only): per node (padded to `critic_max_nodes`) the idleness
-    /// divided by the mean and the robots' presence (split between the two
-    /// ends of an edge by progress), the normalised adjacency (edge length /
-    /// longest edge, 0 for none), and the episode's elapsed fraction.
+    /// divided by the mean, the robots' presence (split between the two
+    /// ends of an edge by progress) and a one-hot of the node where the
+    /// deciding agent stands (rewards are per agent, so the value is too:
+    /// MAPPO's agent-specific global state), the normalised adjacency (edge
+    /// length / longest edge, 0 for none), and the episode's elapsed
+    /// fraction.
     pub fn global_state(&self) -> &[f32] {
         &self.state
     }
 
-    fn build_state(&mut self) {
+    fn build_state(&mut self, agent: usize) {
         let map = self.world.map();
         let n = map.node_count();
         let m = self.cfg.critic_max_nodes;
@@ -308,15 +311,16 @@ impl<'m> PatrolEnv<'m> {
             self.state[m + from as usize] += (1.0 - f) as f32;
             self.state[m + to as usize] += f as f32;
         }
+        self.state[2 * m + self.world.node_of(agent) as usize] = 1.0;
         let longest = (0..n as NodeId)
             .flat_map(|u| map.neighbour_lengths(u).iter().copied())
             .fold(f32::EPSILON, f32::max);
         for u in 0..n as NodeId {
             for (&v, &len) in map.neighbours(u).iter().zip(map.neighbour_lengths(u)) {
-                self.state[2 * m + u as usize * m + v as usize] = len / longest;
+                self.state[3 * m + u as usize * m + v as usize] = len / longest;
             }
         }
-        self.state[2 * m + m * m] = (self.world.now() / self.cfg.episode_s) as f32;
+        self.state[3 * m + m * m] = (self.world.now() / self.cfg.episode_s) as f32;
     }
 
     fn build_observation(&mut self, agent: usize) -> Result<(), EnvError> {
@@ -337,6 +341,7 @@ impl<'m> PatrolEnv<'m> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use firmware_agent::strategy::Perception;
     use nalgebra::Point2;
 
     /// A square 0-1-2-3 of 10 m sides.
@@ -465,5 +470,103 @@ mod tests {
         };
         assert_eq!(run(5), run(5));
         assert_ne!(run(5), run(6));
+    }
+
+    /// Runs `env` to the end, calling `check` at every decision.
+    fn each_decision(env: &mut PatrolEnv, mut check: impl FnMut(&PatrolEnv, usize)) {
+        let mut k = 0usize;
+        while let Step::Decide { agent, .. } = env.step().unwrap() {
+            check(env, agent);
+            k += 1;
+            let valid = env.observation().action_count().max(1);
+            env.act(agent, k % valid);
+        }
+    }
+
+    fn cumberland_env(radius: f64, comms: f64) -> (Map, EnvConfig) {
+        let m = firmware_agent::map::shipped("cumberland").unwrap();
+        let cfg = EnvConfig {
+            agents: 4,
+            obs_radius_m: radius,
+            comms,
+            episode_s: 900.0,
+            critic_max_nodes: 40,
+            ..EnvConfig::default()
+        };
+        (m, cfg)
+    }
+
+    /// Honesty of the observation: with a finite radius and lossy links an
+    /// agent's belief falls behind the truth (it is not overwritten with
+    /// it, as the reference did); with an unlimited radius it is the truth
+    /// at every decision.
+    #[test]
+    fn a_finite_radius_and_lossy_links_leave_the_belief_behind_the_truth() {
+        let (m, cfg) = cumberland_env(15.0, 0.1);
+        let mut env = PatrolEnv::new(&m, cfg, 1).unwrap();
+        let (mut behind, mut ahead) = (0usize, 0usize);
+        each_decision(&mut env, |env, agent| {
+            let truth = env.world().truth();
+            let belief = env.world().belief(agent);
+            for u in 0..m.node_count() {
+                let (b, t) = (belief.last_visit(u as NodeId), truth.last_visit(u));
+                if b < t {
+                    behind += 1;
+                }
+                // The world marks a robot's start node visited a moment
+                // late in its own belief (the reference's `START_MARK_S`).
+                if b > t + firmware_agent::belief::START_MARK_S {
+                    ahead += 1;
+                }
+            }
+        });
+        assert!(behind > 0, "the belief always knew the truth");
+        assert_eq!(ahead, 0, "a belief ahead of the truth");
+        let (m, cfg) = cumberland_env(f64::INFINITY, 0.1);
+        let mut env = PatrolEnv::new(&m, cfg, 1).unwrap();
+        each_decision(&mut env, |env, agent| {
+            let truth = env.world().truth();
+            let belief = env.world().belief(agent);
+            for u in 0..m.node_count() {
+                let (b, t) = (belief.last_visit(u as NodeId), truth.last_visit(u));
+                assert!(
+                    b == t || (t == 0.0 && b == firmware_agent::belief::START_MARK_S),
+                    "node {u}: belief {b}, truth {t}"
+                );
+            }
+        });
+    }
+
+    /// Peers out of sight are placed only from reports that were delivered:
+    /// with no message delivered the observation holds exactly the peers
+    /// within the radius; with every one delivered it holds more.
+    #[test]
+    fn peers_out_of_sight_come_only_from_delivered_intents() {
+        let rows_and_visible = |comms: f64| {
+            let (m, cfg) = cumberland_env(10.0, comms);
+            let n = m.node_count();
+            let mut env = PatrolEnv::new(&m, cfg, 2).unwrap();
+            let mut pairs = Vec::new();
+            each_decision(&mut env, |env, agent| {
+                let mut visible = 0;
+                env.world()
+                    .perception(agent)
+                    .visible_peers(&mut |_, _| visible += 1);
+                pairs.push((env.observation().nodes - n - 1, visible));
+            });
+            pairs
+        };
+        let silent = rows_and_visible(0.0);
+        assert!(
+            silent.iter().all(|&(placed, seen)| placed == seen),
+            "{silent:?}"
+        );
+        assert!(silent.iter().any(|&(_, seen)| seen == 0));
+        let heard = rows_and_visible(1.0);
+        assert!(
+            heard.iter().any(|&(placed, seen)| placed > seen),
+            "no peer placed from its intents"
+        );
+        assert!(heard.iter().all(|&(placed, _)| placed <= 3));
     }
 }

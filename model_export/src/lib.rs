@@ -8,7 +8,9 @@
 //! - [`mappo`]: advantages with variable time steps, and the PPO update;
 //! - [`plot`]: the learning curve as a PNG;
 //! - [`rollout`]: running episodes with a policy, several in lock-step;
-//! - [`train`]: the training loop (learning curve, evaluation, checkpoints).
+//! - [`train`]: the training loop (learning curve, validation, resumable
+//!   checkpoints);
+//! - [`validation`]: the fixed synthetic episodes checkpoints are chosen by.
 
 pub mod batch;
 pub mod config;
@@ -19,3 +21,4 @@ pub mod model;
 pub mod plot;
 pub mod rollout;
 pub mod train;
+pub mod validation;

@@ -14,9 +14,7 @@ use model_export::export::{self, record};
 use model_export::mappo::Learner;
 use model_export::plot;
 use model_export::rollout;
-use model_export::train::{LearnerPolicy, train};
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
+use model_export::train::{LearnerPolicy, Start, train};
 
 #[derive(Parser)]
 #[command(
@@ -47,12 +45,14 @@ enum Command {
     Train {
         #[arg(long, value_name = "FILE")]
         config: PathBuf,
-        /// Output folder: progress.csv, checkpoint.safetensors, learning_curve.png.
+        /// Output folder: config.toml, progress.csv, checkpoint.safetensors
+        /// (+ .optim), best.safetensors, learning_curve.png.
         #[arg(long, value_name = "DIR")]
         out: PathBuf,
-        /// Continue from this checkpoint's networks.
-        #[arg(long, value_name = "FILE")]
-        resume: Option<PathBuf>,
+        /// Continue the run in --out exactly where its last checkpoint left
+        /// it (same --config).
+        #[arg(long)]
+        resume: bool,
     },
     /// Write a checkpoint's actor as ONNX for the onboard runtime (f32, or
     /// int8 with activation scales calibrated on recorded observations).
@@ -96,7 +96,7 @@ fn main() -> ExitCode {
             config,
             out,
             resume,
-        } => run_train(&config, &out, resume.as_deref()),
+        } => run_train(&config, &out, resume),
         Command::Export(a) => run_export(&a),
         Command::Record {
             checkpoint,
@@ -120,7 +120,7 @@ fn main() -> ExitCode {
     }
 }
 
-fn run_train(config: &Path, out: &Path, resume: Option<&Path>) -> Result<(), String> {
+fn run_train(config: &Path, out: &Path, resume: bool) -> Result<(), String> {
     let cfg = TrainConfig::load(&config.to_string_lossy()).map_err(|e| e.to_string())?;
     let started = Instant::now();
     let bar = ProgressBar::new(cfg.updates as u64);
@@ -128,17 +128,22 @@ fn run_train(config: &Path, out: &Path, resume: Option<&Path>) -> Result<(), Str
         ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} updates  {msg}")
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
-    let (_, rows) = train(&cfg, out, resume, |row| {
-        bar.inc(1);
+    let start = if resume { Start::Resume } else { Start::Fresh };
+    let (_, rows) = train(&cfg, out, start, |row| {
+        bar.set_position(row.update as u64 + 1);
         bar.set_message(format!(
-            "reward {:.3} entropy {:.3} kl {:.4} {:.0} decisions/s",
-            row.mean_reward, row.entropy, row.approx_kl, row.decisions_per_s
+            "reward {:.3} value loss {:.3} ev {:.2} kl {:.4} {:.0} decisions/s",
+            row.mean_reward,
+            row.value_loss,
+            row.explained_variance,
+            row.approx_kl,
+            row.decisions_per_s
         ));
-        if row.eval_avg_idleness_s.is_finite() {
+        if row.validation.is_finite() {
             let line = format!(
-                "update {:>4}: greedy Cumberland evaluation {:.1} s",
+                "update {:>4}: validation {:.3} (idleness / best classic)",
                 row.update + 1,
-                row.eval_avg_idleness_s
+                row.validation
             );
             // A hidden bar (stderr is no terminal, e.g. a log) prints nothing.
             if bar.is_hidden() {
@@ -147,6 +152,7 @@ fn run_train(config: &Path, out: &Path, resume: Option<&Path>) -> Result<(), Str
                 bar.println(line)
             }
         }
+        std::ops::ControlFlow::Continue(())
     })
     .map_err(|e| e.to_string())?;
     bar.finish();
@@ -156,15 +162,21 @@ fn run_train(config: &Path, out: &Path, resume: Option<&Path>) -> Result<(), Str
     }
     let best = rows
         .iter()
-        .map(|r| r.eval_avg_idleness_s)
-        .filter(|v| v.is_finite())
-        .fold(f64::NAN, f64::min);
+        .filter(|r| r.validation.is_finite())
+        .min_by(|a, b| a.validation.total_cmp(&b.validation));
     eprintln!(
-        "trained {} updates in {:.0} s; best greedy Cumberland evaluation {best:.1} s; results in {}",
+        "trained {} updates in {:.0} s; results in {}",
         rows.len(),
         started.elapsed().as_secs_f64(),
         out.display()
     );
+    if let Some(b) = best {
+        eprintln!(
+            "best validation {:.3} after update {} (best.safetensors)",
+            b.validation,
+            b.update + 1
+        );
+    }
     Ok(())
 }
 
@@ -176,10 +188,7 @@ fn run_eval(
 ) -> Result<(), String> {
     let learner = Learner::load(checkpoint).map_err(|e| e.to_string())?;
     let scenario = args.scenario(StrategyKind::Cyclic);
-    let mut policy = LearnerPolicy {
-        learner: &learner,
-        rng: ChaCha8Rng::seed_from_u64(scenario.seed),
-    };
+    let mut policy = LearnerPolicy::new(&learner, scenario.seed);
     let out = rollout::run_scenario(&scenario, &mut policy, greedy, report_args.out.is_some())
         .map_err(|e| e.to_string())?;
     report(&scenario, &out, report_args)
@@ -205,6 +214,11 @@ struct ExportArgs {
     /// Observations per map recorded for calibration.
     #[arg(long, default_value_t = 1000)]
     calibration_decisions: usize,
+    /// int8: the activation ranges to quantise with (a `.ranges.json` file
+    /// an earlier export wrote) instead of calibrating now. Without it the
+    /// ranges are calibrated and written beside --out (NAME.ranges.json).
+    #[arg(long, value_name = "FILE")]
+    ranges: Option<PathBuf>,
     /// The command that trained the checkpoint (written into the file's metadata).
     #[arg(long, default_value = "not recorded")]
     training_command: String,
@@ -225,23 +239,33 @@ fn run_export(a: &ExportArgs) -> Result<(), String> {
             .map_err(|e| e.to_string())?,
         None => Vec::new(),
     };
-    let actor = learner.actor();
+    let snapshot = learner.snapshot();
+    let actor = snapshot.actor();
     let onnx = if a.int8 {
-        let source = match &a.calibration {
-            Some(path) => format!("file {}", path.display()),
-            None => format!(
-                "model-export record --decisions {} --seed {}",
-                a.calibration_decisions, a.calibration_seed
-            ),
+        let calibration = match &a.ranges {
+            Some(path) => export::Calibration::load(path).map_err(|e| e.to_string())?,
+            None => {
+                let source = match &a.calibration {
+                    Some(path) => format!("file {}", path.display()),
+                    None => format!(
+                        "model-export record --decisions {} --seed {}",
+                        a.calibration_decisions, a.calibration_seed
+                    ),
+                };
+                let observations = record::all_observations(&recordings);
+                let description = format!(
+                    "{} observations ({}); activation min/max",
+                    observations.len(),
+                    source
+                );
+                let c = export::quantise::calibrate(actor, &observations, description)
+                    .map_err(|e| e.to_string())?;
+                let path = export::quantise::ranges_path(&a.out);
+                c.save(&path).map_err(|e| e.to_string())?;
+                eprintln!("wrote {} (the activation ranges)", path.display());
+                c
+            }
         };
-        let observations = record::all_observations(&recordings);
-        let description = format!(
-            "{} observations ({}); activation min/max",
-            observations.len(),
-            source
-        );
-        let calibration = export::quantise::calibrate(actor, &observations, description)
-            .map_err(|e| e.to_string())?;
         export::export_int8(actor, &calibration, &provenance).map_err(|e| e.to_string())?
     } else {
         export::export_f32(actor, &provenance).map_err(|e| e.to_string())?

@@ -996,6 +996,41 @@ pub fn parameter_count<M: Module>(module: &M) -> usize {
     module.num_params()
 }
 
+/// Floating-point operations of the matrix products of one actor forward
+/// pass over a batch of `graphs` graphs with `nodes` rows and `edges`
+/// directed edges in all (2 per multiply-add; element-wise work, gathers
+/// and the scatter of messages not counted): what the benchmarks divide by
+/// time to get a FLOP rate.
+pub fn actor_forward_flops(config: &ActorConfig, nodes: usize, edges: usize, graphs: usize) -> f64 {
+    let (h, m, k) = (config.hidden, config.mlp_hidden, MAX_DEGREE);
+    let mut macs = 0usize;
+    for l in 0..config.layers {
+        let d_in = if l == 0 { NODE_FEATURES } else { h };
+        // Root and node projections over every row, edge projection per edge.
+        macs += 2 * nodes * d_in * h + edges * EDGE_FEATURES * h;
+    }
+    let rows = graphs * k;
+    macs += rows * config.layers * h * h;
+    for l in 0..config.mlp_layers {
+        macs += rows * if l == 0 { h } else { m } * m;
+    }
+    macs += rows * m;
+    for l in 0..=config.mlp_layers {
+        macs += graphs * if l == 0 { k } else { m } * m;
+    }
+    macs += graphs * m * k;
+    2.0 * macs as f64
+}
+
+/// Floating-point operations of the matrix products of one critic forward
+/// pass over `states` states of `input_dim` values (as
+/// [`actor_forward_flops`]).
+pub fn critic_forward_flops(config: &CriticConfig, input_dim: usize, states: usize) -> f64 {
+    let h = config.hidden;
+    let macs = states * (input_dim * h + (config.layers - 1) * h * h + h);
+    2.0 * macs as f64
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

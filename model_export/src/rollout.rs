@@ -31,8 +31,11 @@ pub struct Episode<'m> {
 
 /// What the episodes produced.
 pub struct Rollout {
-    /// One trajectory per (episode, agent), in time order.
+    /// One trajectory per (episode, agent), in time order, episode by
+    /// episode (agents without a decision have none).
     pub trajectories: Vec<Vec<Transition>>,
+    /// The episode (index into the episodes run) of each trajectory.
+    pub trajectory_episode: Vec<usize>,
     pub summaries: Vec<WorldSummary>,
     /// Per-second idleness series of each episode (if its world recorded).
     pub series: Vec<Vec<hil_sim::metrics::Sample>>,
@@ -123,13 +126,93 @@ pub fn run(
         .iter_mut()
         .map(|e| e.world_mut().take_series())
         .collect();
+    let (trajectory_episode, trajectories) = trajectories
+        .into_iter()
+        .enumerate()
+        .flat_map(|(e, agents)| agents.into_iter().map(move |t| (e, t)))
+        .filter(|(_, t)| !t.is_empty())
+        .unzip();
     Ok(Rollout {
-        trajectories: trajectories
-            .into_iter()
-            .flatten()
-            .filter(|t| !t.is_empty())
-            .collect(),
+        trajectories,
+        trajectory_episode,
         summaries,
+        series,
+        decisions,
+    })
+}
+
+/// [`run`] on `workers` threads: episode `i` goes to worker `i % workers`,
+/// which runs its episodes in lock-step with its own policy,
+/// `policy_for(worker)`. The result is in episode order, as [`run`] gives
+/// it, and the same for the same episodes, policies and number of workers
+/// (each worker's episodes and sampling stream are fixed by them).
+pub fn run_parallel<P: Policy + Send>(
+    episodes: &[Episode],
+    workers: usize,
+    policy_for: impl Fn(usize) -> P + Sync,
+    greedy: bool,
+    keep: bool,
+) -> Result<Rollout, EnvError> {
+    let workers = workers.clamp(1, episodes.len().max(1));
+    if workers == 1 {
+        return run(episodes, &mut policy_for(0), greedy, keep);
+    }
+    let results: Vec<Result<(Vec<usize>, Rollout), EnvError>> = std::thread::scope(|scope| {
+        let handles: Vec<_> = (0..workers)
+            .map(|w| {
+                let policy_for = &policy_for;
+                scope.spawn(move || {
+                    let mine: Vec<usize> = (w..episodes.len()).step_by(workers).collect();
+                    let subset: Vec<Episode> = mine
+                        .iter()
+                        .map(|&i| {
+                            let e = &episodes[i];
+                            Episode {
+                                map: e.map,
+                                env: e.env.clone(),
+                                seed: e.seed,
+                                world: e.world.clone(),
+                            }
+                        })
+                        .collect();
+                    run(&subset, &mut policy_for(w), greedy, keep).map(|r| (mine, r))
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| h.join().unwrap_or_else(|p| std::panic::resume_unwind(p)))
+            .collect()
+    });
+    let n = episodes.len();
+    let mut summaries: Vec<Option<WorldSummary>> = vec![None; n];
+    let mut series: Vec<Vec<hil_sim::metrics::Sample>> = vec![Vec::new(); n];
+    let mut tagged: Vec<(usize, Vec<Transition>)> = Vec::new();
+    let mut decisions = 0;
+    for r in results {
+        let (mine, r) = r?;
+        decisions += r.decisions;
+        for (k, (summary, s)) in r.summaries.into_iter().zip(r.series).enumerate() {
+            summaries[mine[k]] = Some(summary);
+            series[mine[k]] = s;
+        }
+        tagged.extend(
+            r.trajectory_episode
+                .into_iter()
+                .map(|k| mine[k])
+                .zip(r.trajectories),
+        );
+    }
+    // Episode by episode; within one, the worker's agent order.
+    tagged.sort_by_key(|(e, _)| *e);
+    let (trajectory_episode, trajectories) = tagged.into_iter().unzip();
+    Ok(Rollout {
+        trajectories,
+        trajectory_episode,
+        summaries: summaries
+            .into_iter()
+            .map(|s| s.expect("every episode ran on a worker"))
+            .collect(),
         series,
         decisions,
     })
@@ -154,8 +237,21 @@ pub fn run_scenario(
     greedy: bool,
     record_series: bool,
 ) -> Result<RunOutput, EvalError> {
+    let map = firmware_agent::map::load(&scenario.map).map_err(ScenarioError::from)?;
+    run_scenario_on(scenario, map, policy, greedy, record_series)
+}
+
+/// [`run_scenario`] on `map`, a map held in memory (`scenario.map` only
+/// names it).
+pub fn run_scenario_on(
+    scenario: &Scenario,
+    map: Map,
+    policy: &mut dyn Policy,
+    greedy: bool,
+    record_series: bool,
+) -> Result<RunOutput, EvalError> {
     let started = Instant::now();
-    let (map, _, starts) = scenario.prepare()?;
+    let (map, _, starts) = scenario.prepare_on(map)?;
     let env = EnvConfig {
         agents: scenario.agents,
         speed_mps: scenario.speed_mps,

@@ -13,8 +13,9 @@ use model_export::export::parity::{
     burn_probabilities, greedy_agreement, max_abs_diff, onnx_probabilities,
 };
 use model_export::export::record::{self, Recording};
-use model_export::export::{self, Provenance, quantise};
-use model_export::mappo::Learner;
+use model_export::export::{self, Calibration, Provenance, quantise};
+use model_export::mappo::{Learner, Snapshot};
+use model_export::model::Actor;
 use prost::Message;
 use tract_onnx::pb;
 
@@ -31,6 +32,12 @@ const INT8: &str = concat!(
 fn learner() -> &'static Learner {
     static L: OnceLock<Learner> = OnceLock::new();
     L.get_or_init(|| Learner::load(Path::new(CHECKPOINT)).expect("shipped checkpoint loads"))
+}
+
+/// The shipped actor, frozen.
+fn actor() -> &'static Actor {
+    static S: OnceLock<Snapshot> = OnceLock::new();
+    S.get_or_init(|| learner().snapshot()).actor()
 }
 
 /// The recorded observations, shared by the tests (recording is seeded).
@@ -60,7 +67,7 @@ fn f32_onnx_matches_burn_within_1e4() {
     let onnx = read(F32);
     for rec in recordings() {
         let ours = onnx_probabilities(&onnx, rec).unwrap();
-        let theirs = burn_probabilities(learner().actor(), rec);
+        let theirs = burn_probabilities(actor(), rec);
         assert_eq!(ours.len(), 1000);
         let d = max_abs_diff(&ours, &theirs);
         eprintln!("{}: f32 max |Δp| = {d:.2e}", rec.map.name());
@@ -94,43 +101,85 @@ fn graph_of(bytes: &[u8]) -> pb::ModelProto {
     m
 }
 
-#[test]
-fn the_shipped_files_are_reproduced_by_the_exporter() {
-    let provenance = |f: &[u8]| {
-        let m = pb::ModelProto::decode(f).unwrap();
-        let get = |k: &str| {
-            m.metadata_props
-                .iter()
-                .find(|p| p.key == k)
-                .map(|p| p.value.clone())
-                .unwrap()
-        };
-        Provenance {
-            checkpoint_sha256: get(firmware_agent::policy::contract::KEY_CHECKPOINT_SHA256),
-            training_command: get(firmware_agent::policy::contract::KEY_TRAINING_COMMAND),
-            export_command: String::new(),
-        }
+/// The provenance an exported file carries (its export command aside).
+fn provenance(file: &[u8]) -> Provenance {
+    let m = pb::ModelProto::decode(file).unwrap();
+    let get = |k: &str| {
+        m.metadata_props
+            .iter()
+            .find(|p| p.key == k)
+            .map(|p| p.value.clone())
+            .unwrap()
     };
+    Provenance {
+        checkpoint_sha256: get(firmware_agent::policy::contract::KEY_CHECKPOINT_SHA256),
+        training_command: get(firmware_agent::policy::contract::KEY_TRAINING_COMMAND),
+        export_command: String::new(),
+    }
+}
+
+/// The f32 file is a function of the checkpoint alone, the int8 file of the
+/// checkpoint and its committed activation ranges: both are pure
+/// arithmetic on stored numbers (IEEE division and rounding), so
+/// re-exporting gives the shipped graphs bit for bit on any CPU.
+#[test]
+fn the_shipped_files_are_reproduced_from_the_checkpoint_and_the_ranges() {
     let checkpoint = std::fs::read(CHECKPOINT).unwrap();
     let shipped_f32 = read(F32);
     let p = provenance(&shipped_f32);
     assert_eq!(p.checkpoint_sha256, export::sha256_hex(&checkpoint));
-    let f32 = export::export_f32(learner().actor(), &p).unwrap();
+    let f32 = export::export_f32(actor(), &p).unwrap();
     assert_eq!(graph_of(&f32), graph_of(&shipped_f32));
 
-    // The exporter's default calibration: 1,000 observations per map, seed 0
-    // (what `recordings()` holds).
     let shipped_int8 = read(INT8);
-    let calibration = quantise::calibrate(
-        learner().actor(),
+    let ranges = Calibration::load(&quantise::ranges_path(Path::new(INT8))).unwrap();
+    let int8 = export::export_int8(actor(), &ranges, &provenance(&shipped_int8)).unwrap();
+    assert_eq!(graph_of(&int8), graph_of(&shipped_int8));
+}
+
+/// How far a recalibration on another CPU may move a range bound, as a
+/// fraction of the range's width.
+///
+/// The ranges are extremes of activations that tract computes with f32
+/// kernels it picks per CPU (vendor cost model, SSE/AVX2/AVX-512): the same
+/// products summed in another order, with or without fused multiply-adds.
+/// Two such sums of `K` terms differ by at most `2·γ_K·Σ|xᵢwᵢ|`,
+/// `γ_K = K·u/(1 − K·u)`, `u = 2⁻²⁴`. On the way to the int8 products an
+/// activation goes through at most `D = 9` products (3 message-passing
+/// layers of two, JK, the scorer's 3, the selector) of at most `K = 96`
+/// terms (JK's input), each a sum whose absolute terms are within
+/// `κ = 16` times its value at the extremes recorded here (the LayerNorms
+/// rescale every block, so the bound does not compound through them):
+/// `D · 2·γ_K · κ ≈ 1.7e-3` of a bound's magnitude, which is never more
+/// than the width here (every range holds 0). Measured between this
+/// machine's kernels and those forced by `TRACT_X86_KIND` and by an
+/// SSE-only CPU under qemu: below 1e-6 (README, "The onboard policy").
+const RANGE_TOLERANCE: f32 = 2e-3;
+
+/// Calibrating on this machine gives the committed ranges within
+/// [`RANGE_TOLERANCE`] (the exporter's default calibration: 1,000
+/// observations per map, seed 0, what `recordings()` holds).
+#[test]
+fn the_committed_ranges_are_what_calibration_computes_here() {
+    let committed = Calibration::load(&quantise::ranges_path(Path::new(INT8))).unwrap();
+    let here = quantise::calibrate(
+        actor(),
         &record::all_observations(recordings()),
-        "2000 observations (model-export record --decisions 1000 --seed 0); activation min/max"
-            .into(),
+        committed.description.clone(),
     )
     .unwrap();
-    let int8 =
-        export::export_int8(learner().actor(), &calibration, &provenance(&shipped_int8)).unwrap();
-    assert_eq!(graph_of(&int8), graph_of(&shipped_int8));
+    assert_eq!(here.ranges.len(), committed.ranges.len());
+    let mut worst = 0.0f32;
+    for (k, (a, b)) in here.ranges.iter().zip(&committed.ranges).enumerate() {
+        let width = (b.hi.max(0.0) - b.lo.min(0.0)).max(f32::MIN_POSITIVE);
+        let d = (a.lo - b.lo).abs().max((a.hi - b.hi).abs()) / width;
+        worst = worst.max(d);
+        assert!(
+            d <= RANGE_TOLERANCE,
+            "range {k}: here {a:?}, committed {b:?} ({d:.2e} of its width)"
+        );
+    }
+    eprintln!("ranges within {worst:.2e} of their width of the committed ones");
 }
 
 #[test]

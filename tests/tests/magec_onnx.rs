@@ -10,8 +10,6 @@ use hil_sim::scenario::Scenario;
 use model_export::mappo::Learner;
 use model_export::rollout;
 use model_export::train::LearnerPolicy;
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
 
 const SEEDS: u64 = 3;
 
@@ -39,10 +37,7 @@ fn f32_onnx_reproduces_the_checkpoint_run() {
             seed,
             ..Scenario::default()
         };
-        let mut policy = LearnerPolicy {
-            learner: &learner,
-            rng: ChaCha8Rng::seed_from_u64(seed),
-        };
+        let mut policy = LearnerPolicy::new(&learner, seed);
         let burn = rollout::run_scenario(&s, &mut policy, true, false).unwrap();
         let onnx = onnx_avg("magec-lean", seed);
         eprintln!(

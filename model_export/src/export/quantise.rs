@@ -11,7 +11,7 @@ use crate::batch::ObsBatch;
 use crate::model::{Actor, validate_batch};
 
 /// The range an activation tensor took on the calibration set.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct ActivationRange {
     pub lo: f32,
     pub hi: f32,
@@ -30,11 +30,58 @@ impl ActivationRange {
 }
 
 /// Activation ranges, one per quantisable product in graph order.
-#[derive(Clone, Debug, PartialEq)]
+///
+/// They are computed with tract's f32 kernels, which tract picks per CPU
+/// (vendor and vector extensions), so two machines can record ranges that
+/// differ in their last bits. The int8 file is therefore a function of the
+/// checkpoint *and* its ranges: the ranges are saved beside the file
+/// ([`Calibration::save`]) and an export from the checkpoint with the saved
+/// ranges reproduces the file bit for bit on any machine.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Calibration {
     pub ranges: Vec<ActivationRange>,
     /// What it was computed from (written into the file's metadata).
     pub description: String,
+}
+
+impl Calibration {
+    /// Writes the ranges as JSON (f32 values round-trip exactly).
+    pub fn save(&self, path: &std::path::Path) -> Result<(), ExportError> {
+        let json = serde_json::to_string_pretty(self)
+            .map_err(|e| ExportError::Calibration(format!("{}: {e}", path.display())))?;
+        std::fs::write(path, json + "\n").map_err(|source| ExportError::Io {
+            path: path.display().to_string(),
+            source,
+        })
+    }
+
+    /// Reads ranges written by [`Calibration::save`]; every bound must be
+    /// finite with `lo ≤ hi`.
+    pub fn load(path: &std::path::Path) -> Result<Calibration, ExportError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ExportError::Io {
+            path: path.display().to_string(),
+            source,
+        })?;
+        let c: Calibration = serde_json::from_str(&text)
+            .map_err(|e| ExportError::Calibration(format!("{}: {e}", path.display())))?;
+        if let Some(k) = c
+            .ranges
+            .iter()
+            .position(|r| !(r.lo.is_finite() && r.hi.is_finite() && r.lo <= r.hi))
+        {
+            return Err(ExportError::Calibration(format!(
+                "{}: range {k} is not finite with lo ≤ hi",
+                path.display()
+            )));
+        }
+        Ok(c)
+    }
+}
+
+/// Where the ranges of an int8 file are kept: beside it,
+/// `NAME.ranges.json` for `NAME.onnx`.
+pub fn ranges_path(onnx: &std::path::Path) -> std::path::PathBuf {
+    onnx.with_extension("ranges.json")
 }
 
 /// A weight matrix quantised per output column.

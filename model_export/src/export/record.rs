@@ -17,7 +17,7 @@ use serde::{Deserialize, Serialize};
 use super::ExportError;
 use crate::batch::ObsBatch;
 use crate::env::EnvConfig;
-use crate::mappo::Learner;
+use crate::mappo::{Learner, Snapshot};
 use crate::rollout::{self, Episode, Policy};
 
 /// Observations made on one map.
@@ -39,15 +39,16 @@ struct RecordingFile {
     observations: Vec<ObsBatch>,
 }
 
-/// The actor alone, sampling; no critic values (nothing is trained).
-struct ActorPolicy<'a> {
-    learner: &'a Learner,
+/// The actor alone, sampling; no critic values (nothing is trained, and
+/// the recording maps' global states need not fit the critic).
+struct ActorPolicy {
+    snapshot: Snapshot,
     rng: ChaCha8Rng,
 }
 
-impl Policy for ActorPolicy<'_> {
+impl Policy for ActorPolicy {
     fn act(&mut self, batch: &ObsBatch, greedy: bool) -> Vec<(usize, f32)> {
-        self.learner.act(batch, &mut self.rng, greedy)
+        self.snapshot.act(batch, &mut self.rng, greedy)
     }
     fn values(&mut self, states: &[Vec<f32>]) -> Vec<f32> {
         vec![0.0; states.len()]
@@ -93,7 +94,7 @@ pub fn record(learner: &Learner, per_map: usize, seed: u64) -> Result<Vec<Record
     .enumerate()
     {
         let mut policy = ActorPolicy {
-            learner,
+            snapshot: learner.snapshot(),
             rng: ChaCha8Rng::seed_from_u64(derive_seed(seed, 80 + k as u64)),
         };
         let mut observations = Vec::with_capacity(per_map);

@@ -1,0 +1,159 @@
+//! The validation set: the fixed episodes a training run is scored on to
+//! choose its checkpoint. They are synthetic graphs of the run's training
+//! families, drawn from a seed stream that training never draws from
+//! ([`VALIDATION_STREAM`]), with several fleet sizes; every shipped map is a
+//! test map and never appears here.
+//!
+//! The score of a policy is the geometric mean, over the episodes, of its
+//! time-averaged idleness divided by the best reference strategy's in the
+//! same episode (same graph, starts, faults and seed): 1 is level with the
+//! best classic strategy, lower is better. The references (`cyclic` and
+//! `sebs`, run as `hil-sim run` runs them) are run once, when the set is
+//! built.
+
+use firmware_agent::map::Map;
+use firmware_agent::strategy::StrategyKind;
+use hil_sim::scenario::{Scenario, StartMode};
+use hil_sim::world::{Start, WorldConfig, derive_seed};
+
+use crate::config::TrainConfig;
+use crate::env::EnvConfig;
+use crate::mappo::Snapshot;
+use crate::rollout::{self, Episode};
+use crate::train::{LearnerPolicy, TrainError, training_graph_with_seed};
+
+/// The seed stream of validation graphs and episodes: above every stream
+/// training uses (`train::MAX_TRAINING_EPISODES`).
+pub const VALIDATION_STREAM: u64 = 1 << 40;
+
+/// The classic strategies a policy is compared with.
+pub const REFERENCES: [StrategyKind; 2] = [StrategyKind::Cyclic, StrategyKind::Sebs];
+
+/// One validation episode, ready to run.
+pub struct ValidationEpisode {
+    pub map: Map,
+    pub env: EnvConfig,
+    pub world: WorldConfig,
+    pub starts: Vec<Start>,
+    /// The best reference's time-averaged idleness, seconds, and which it was.
+    pub reference_s: f64,
+    pub reference: StrategyKind,
+}
+
+/// A run's validation episodes (see the module documentation).
+pub struct ValidationSet {
+    pub episodes: Vec<ValidationEpisode>,
+    /// Threads the episodes are run on (greedy: the result does not depend
+    /// on it).
+    pub threads: usize,
+}
+
+impl ValidationSet {
+    /// `cfg.validation.graphs` graphs, each with every fleet size of
+    /// `cfg.validation.agents`; the run's radius, delivery and speed, no
+    /// attrition, `cfg.validation.duration_s` long.
+    pub fn new(cfg: &TrainConfig) -> Result<ValidationSet, TrainError> {
+        let v = &cfg.validation;
+        let mut episodes = Vec::new();
+        for g in 0..v.graphs {
+            let seed = derive_seed(cfg.seed, VALIDATION_STREAM + g as u64);
+            let map = training_graph_with_seed(cfg, g, seed)?;
+            for &agents in &v.agents {
+                let scenario = Scenario {
+                    map: map.name().to_string(),
+                    agents,
+                    duration_s: v.duration_s,
+                    speed_mps: cfg.env.speed_mps,
+                    obs_radius_m: cfg.env.obs_radius_m,
+                    comms: cfg.env.comms,
+                    attrition_s: Vec::new(),
+                    seed: derive_seed(seed, agents as u64),
+                    start: StartMode::Random,
+                    ..Scenario::default()
+                };
+                let mut best = (f64::INFINITY, StrategyKind::Cyclic);
+                for kind in REFERENCES {
+                    let s = Scenario {
+                        strategy: kind,
+                        ..scenario.clone()
+                    };
+                    let out = s
+                        .run_on(map.clone(), false)
+                        .map_err(|e| TrainError::Graph(format!("validation {kind:?}: {e}")))?;
+                    if out.summary.idleness.avg_idleness_s < best.0 {
+                        best = (out.summary.idleness.avg_idleness_s, kind);
+                    }
+                }
+                let (map, _, starts) = scenario
+                    .prepare_on(map.clone())
+                    .map_err(|e| TrainError::Graph(format!("validation: {e}")))?;
+                episodes.push(ValidationEpisode {
+                    env: EnvConfig {
+                        agents,
+                        speed_mps: scenario.speed_mps,
+                        obs_radius_m: scenario.obs_radius_m,
+                        comms: scenario.comms,
+                        episode_s: scenario.duration_s,
+                        attrition_s: Vec::new(),
+                        critic_max_nodes: cfg.env.critic_max_nodes,
+                        ..EnvConfig::default()
+                    },
+                    // The learned policy's agents fold what they see into their belief.
+                    world: WorldConfig {
+                        fuse_perception: true,
+                        ..scenario.world_config(false)
+                    },
+                    starts,
+                    map,
+                    reference_s: best.0,
+                    reference: best.1,
+                });
+            }
+        }
+        Ok(ValidationSet {
+            episodes,
+            threads: cfg.rollout_threads,
+        })
+    }
+
+    /// The policy's ratio to the best reference in each episode, greedy,
+    /// every episode in one lock-step rollout.
+    pub fn ratios(&self, snapshot: &Snapshot) -> Result<Vec<f64>, TrainError> {
+        let episodes: Vec<Episode> = self
+            .episodes
+            .iter()
+            .map(|e| Episode {
+                map: &e.map,
+                env: e.env.clone(),
+                seed: e.world.seed,
+                world: Some((e.world.clone(), e.starts.clone())),
+            })
+            .collect();
+        let out = rollout::run_parallel(
+            &episodes,
+            self.threads,
+            |_| LearnerPolicy {
+                snapshot: snapshot.clone(),
+                rng: rand::SeedableRng::seed_from_u64(0),
+            },
+            true,
+            false,
+        )?;
+        Ok(out
+            .summaries
+            .iter()
+            .zip(&self.episodes)
+            .map(|(s, e)| s.idleness.avg_idleness_s / e.reference_s)
+            .collect())
+    }
+
+    /// The geometric mean of [`ratios`](ValidationSet::ratios) (see the
+    /// module documentation); NaN for an empty set.
+    pub fn score(&self, snapshot: &Snapshot) -> Result<f64, TrainError> {
+        let r = self.ratios(snapshot)?;
+        if r.is_empty() {
+            return Ok(f64::NAN);
+        }
+        Ok((r.iter().map(|x| x.ln()).sum::<f64>() / r.len() as f64).exp())
+    }
+}
