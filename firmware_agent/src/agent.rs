@@ -35,7 +35,7 @@ use proto::{
 };
 use serde::Serialize;
 
-use crate::belief::{Belief, CLOCK_SKEW_S, UNKNOWN_VISIT_S};
+use crate::belief::{Belief, CLOCK_SKEW_S};
 use crate::loss::ReceiveLoss;
 use crate::map::Map;
 use crate::observation::Location;
@@ -786,17 +786,8 @@ impl Agent {
     }
 
     fn send_digest(&mut self, now: f64) {
-        let n = self.map.node_count();
         let mut first = 0;
-        while first < n {
-            let count = (n - first).min(proto::MAX_IDLENESS_NODES);
-            let last_visit_s: LastVisitVec = (first..first + count)
-                .map(|u| {
-                    self.belief
-                        .known_last_visit(u as NodeId)
-                        .unwrap_or(UNKNOWN_VISIT_S)
-                })
-                .collect();
+        while let Some(last_visit_s) = self.belief.digest_chunk(first) {
             let body = Body::BeliefDigest {
                 first: first as NodeId,
                 last_visit_s,
@@ -806,7 +797,7 @@ impl Agent {
                 body,
                 now,
             );
-            first += count;
+            first += proto::MAX_IDLENESS_NODES;
         }
     }
 
@@ -896,19 +887,7 @@ impl Agent {
     }
 
     fn merge_digest(&mut self, first: NodeId, values: &LastVisitVec, now: f64) -> bool {
-        let mut fits = true;
-        let mut changed = false;
-        for (i, &t) in values.iter().enumerate() {
-            let u = usize::from(first) + i;
-            if u >= self.map.node_count() {
-                fits = false;
-                continue;
-            }
-            let before = self.belief.last_visit(u as NodeId);
-            self.belief
-                .record_visit(u as NodeId, t.min(now + CLOCK_SKEW_S));
-            changed |= self.belief.last_visit(u as NodeId) != before;
-        }
+        let (fits, changed) = self.belief.merge_digest(first, values, now);
         if changed {
             self.belief_changed_at = now;
         }

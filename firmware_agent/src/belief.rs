@@ -191,8 +191,31 @@ impl Belief {
             Body::Visit { node, time_s } | Body::Intent { node, time_s, .. } => {
                 self.record_visit(*node, time_s.min(now + CLOCK_SKEW_S))
             }
+            Body::BeliefDigest {
+                first,
+                last_visit_s,
+            } => self.merge_digest(*first, last_visit_s, now).0,
             _ => true,
         }
+    }
+
+    /// Folds a peer's belief digest (last-visit times of `first`, `first +
+    /// 1`, …) in by maximum, each time taken as at most [`CLOCK_SKEW_S`]
+    /// ahead of `now`. Returns whether every node was on the map (what was
+    /// is taken) and whether the belief changed.
+    pub fn merge_digest(&mut self, first: NodeId, values: &[f64], now: f64) -> (bool, bool) {
+        let (mut fits, mut changed) = (true, false);
+        for (i, &t) in values.iter().enumerate() {
+            let u = usize::from(first) + i;
+            if u >= self.len() {
+                fits = false;
+                continue;
+            }
+            let before = (self.last_visit[u], self.assumed[u]);
+            self.record_visit(u as NodeId, t.min(now + CLOCK_SKEW_S));
+            changed |= (self.last_visit[u], self.assumed[u]) != before;
+        }
+        (fits, changed)
     }
 
     /// Folds another belief into this one (per-node maximum of what each

@@ -3,6 +3,8 @@
 //! - [`map`]: the patrol graph, its file format and shortest paths;
 //! - [`tour`]: the shortest closed walk through every node (for `cyclic`);
 //! - [`belief`]: what one agent believes about node idleness;
+//! - [`inform`]: the information model (digests, loss notices) every
+//!   simulation and the agent share;
 //! - [`observation`]: the learned policy's input contract;
 //! - [`strategy`]: the decision rules, one trait for all;
 //! - [`policy`]: the learned actor (ONNX) run by tract.
@@ -10,6 +12,7 @@
 pub mod agent;
 pub mod belief;
 pub mod boot;
+pub mod inform;
 pub mod config;
 pub mod link;
 pub mod loss;

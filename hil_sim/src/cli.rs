@@ -4,6 +4,7 @@
 
 use std::path::{Path, PathBuf};
 
+use firmware_agent::inform::{InformationModel, LossNotices};
 use firmware_agent::strategy::StrategyKind;
 
 use crate::metrics::Sample;
@@ -46,6 +47,35 @@ pub struct ScenarioArgs {
     /// Start positions: initial (reference poses, else random), random, or tour (evenly along the cyclic tour).
     #[arg(long, default_value = "initial", value_parser = parse_start)]
     pub start: StartMode,
+    /// Belief digests every this many seconds, or `off` (default: the
+    /// strategy's own information model: digests every 10 s for magec,
+    /// none for the classic strategies).
+    #[arg(long, value_parser = parse_digests)]
+    pub digests: Option<Digests>,
+    /// How survivors learn of a lost robot: `monitor` (one notice from a
+    /// monitor) or `liveliness` (each sees the robot's token vanish); both
+    /// through the lossy links (default: the strategy's own: liveliness for
+    /// magec, monitor for the classic strategies).
+    #[arg(long, value_parser = parse_loss_notices)]
+    pub loss_notices: Option<LossNotices>,
+}
+
+/// `--digests`: a period in seconds, or off.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Digests(pub Option<f64>);
+
+fn parse_digests(s: &str) -> Result<Digests, String> {
+    if s.eq_ignore_ascii_case("off") {
+        return Ok(Digests(None));
+    }
+    match s.parse::<f64>() {
+        Ok(v) if v.is_finite() && v > 0.0 => Ok(Digests(Some(v))),
+        _ => Err(format!("expected a period in seconds > 0 or `off`, got {s:?}")),
+    }
+}
+
+fn parse_loss_notices(s: &str) -> Result<LossNotices, String> {
+    LossNotices::parse(s).ok_or_else(|| format!("expected `monitor` or `liveliness`, got {s:?}"))
 }
 
 #[derive(Clone, Debug)]
@@ -150,7 +180,25 @@ impl ScenarioArgs {
             seed: self.seed,
             start: self.start,
             model: firmware_agent::policy::DEFAULT_MODEL.to_string(),
+            info: self.info(strategy),
         }
+    }
+
+    /// The information model the flags ask for: `None` when neither is
+    /// given (the strategy's own), else the strategy's with the flags'
+    /// changes.
+    pub fn info(&self, strategy: StrategyKind) -> Option<InformationModel> {
+        if self.digests.is_none() && self.loss_notices.is_none() {
+            return None;
+        }
+        let mut m = InformationModel::for_strategy(strategy);
+        if let Some(Digests(d)) = self.digests {
+            m.digest_period_s = d;
+        }
+        if let Some(l) = self.loss_notices {
+            m.loss_notices = l;
+        }
+        Some(m)
     }
 }
 

@@ -4,6 +4,7 @@
 use std::sync::Arc;
 use std::time::Instant;
 
+use firmware_agent::inform::InformationModel;
 use firmware_agent::map::{self, LoadError, Map};
 use firmware_agent::policy::{self, Capacity, PolicyError};
 use firmware_agent::strategy::{self, BuildError, FleetPlan, StrategyKind};
@@ -57,6 +58,9 @@ pub struct Scenario {
     pub start: StartMode,
     /// MAGEC's actor: a shipped model's name or a path to an ONNX file.
     pub model: String,
+    /// Digests and loss notices; `None`: the strategy's own
+    /// ([`InformationModel::for_strategy`]). See [`Scenario::info`].
+    pub info: Option<InformationModel>,
 }
 
 fn strategy_name<S: serde::Serializer>(k: &StrategyKind, s: S) -> Result<S::Ok, S::Error> {
@@ -87,6 +91,7 @@ impl Default for Scenario {
             attrition_s: vec![300.0, 1100.0],
             seed: 0,
             start: StartMode::Initial,
+            info: None,
         }
     }
 }
@@ -117,6 +122,8 @@ pub struct RunOutput {
     pub summary: WorldSummary,
     pub map: String,
     pub strategy: String,
+    /// The information model the run used ([`InformationModel::label`]).
+    pub info: String,
     pub seed: u64,
     pub wall_s: f64,
     #[serde(skip)]
@@ -251,6 +258,13 @@ impl Scenario {
         }
     }
 
+    /// The information model the run uses: the one set, else the
+    /// strategy's own.
+    pub fn info(&self) -> InformationModel {
+        self.info
+            .unwrap_or_else(|| InformationModel::for_strategy(self.strategy))
+    }
+
     /// The world configuration of this scenario.
     pub fn world_config(&self, record_series: bool) -> WorldConfig {
         WorldConfig {
@@ -264,6 +278,7 @@ impl Scenario {
             record_series,
             // MAGEC was trained with its perception folded into its belief.
             fuse_perception: self.strategy == StrategyKind::Magec,
+            info: self.info(),
         }
     }
 
@@ -298,6 +313,7 @@ impl Scenario {
             summary,
             map: map.name().to_string(),
             strategy: self.strategy.name().to_string(),
+            info: self.info().label(),
             seed: self.seed,
             wall_s: started.elapsed().as_secs_f64(),
             series: world.take_series(),

@@ -15,6 +15,7 @@ use std::cmp::Ordering;
 use std::collections::{BinaryHeap, VecDeque};
 
 use firmware_agent::belief::{Belief, START_MARK_S};
+use firmware_agent::inform::{InformationModel, LossNotices};
 use firmware_agent::map::Map;
 use firmware_agent::observation::Location;
 use firmware_agent::strategy::{Context, MessageContext, Perception, Strategy, WAIT_S};
@@ -90,6 +91,9 @@ pub struct WorldConfig {
     /// those nodes) into its belief at each decision. The learned policy's
     /// agents do; the classic strategies, like the reference's, do not.
     pub fuse_perception: bool,
+    /// Belief digests and loss notices (`firmware_agent::inform`), through
+    /// the same lossy links as every message.
+    pub info: InformationModel,
 }
 
 impl Default for WorldConfig {
@@ -104,6 +108,7 @@ impl Default for WorldConfig {
             seed: 0,
             record_series: false,
             fuse_perception: false,
+            info: InformationModel::REFERENCE,
         }
     }
 }
@@ -273,6 +278,8 @@ pub struct World<'m> {
     in_flight: VecDeque<(usize, Body)>,
     wire: Box<[u8; MAX_ENCODED_LEN]>,
     t: f64,
+    /// When the robots next send their belief digests (infinite: never).
+    next_digest: f64,
 }
 
 impl<'m> World<'m> {
@@ -315,7 +322,11 @@ impl<'m> World<'m> {
             in_flight: VecDeque::with_capacity(64),
             wire: Box::new([0; MAX_ENCODED_LEN]),
             t: 0.0,
+            next_digest: f64::INFINITY,
         };
+        if let Some(p) = world.cfg.info.digest_period_s.filter(|p| *p > 0.0) {
+            world.next_digest = p;
+        }
         let mut at_nodes = Vec::new();
         for (i, (start, brain)) in robots.into_iter().enumerate() {
             world.strategies.push(match brain.into() {
@@ -405,15 +416,19 @@ impl<'m> World<'m> {
                 .get(self.next_attrition)
                 .copied()
                 .unwrap_or(f64::INFINITY);
-            let t = arrival.min(attrition);
+            let t = arrival.min(attrition).min(self.next_digest);
             if t > until {
                 break;
             }
             self.truth.advance(t, self.alive);
             self.t = t;
-            if attrition <= arrival {
+            if attrition <= arrival && attrition <= self.next_digest {
                 self.next_attrition += 1;
                 self.remove_one();
+                continue;
+            }
+            if self.next_digest <= arrival {
+                self.send_digests();
                 continue;
             }
             let Some(Event { robot, .. }) = self.events.pop() else {
@@ -652,11 +667,13 @@ impl<'m> World<'m> {
                 agent: to as AgentId,
                 belief: &self.beliefs[to],
             };
+            let digest = matches!(msg.body, Body::BeliefDigest { .. });
             let handled = known_sender
-                && match self.strategies[to].as_mut() {
-                    Some(s) => s.on_message(&ctx, from, &msg.body),
-                    None => true,
-                };
+                && (digest
+                    || match self.strategies[to].as_mut() {
+                        Some(s) => s.on_message(&ctx, from, &msg.body),
+                        None => true,
+                    });
             if !(handled && fits_belief) {
                 self.ignored += 1;
             }
@@ -664,6 +681,28 @@ impl<'m> World<'m> {
                 while let Some(reply) = s.poll_outbox() {
                     self.in_flight.push_back((to, reply));
                 }
+            }
+        }
+    }
+
+    /// Every live robot sends its belief digest, each copy through its
+    /// lossy link; receivers merge it into their belief (the onboard agent
+    /// handles digests itself too: strategies never see them).
+    fn send_digests(&mut self) {
+        let period = self.cfg.info.digest_period_s.unwrap_or(f64::INFINITY);
+        self.next_digest += period;
+        for robot in 0..self.motions.len() {
+            if !self.motions[robot].alive {
+                continue;
+            }
+            let mut first = 0;
+            while let Some(last_visit_s) = self.beliefs[robot].digest_chunk(first) {
+                let body = Body::BeliefDigest {
+                    first: first as NodeId,
+                    last_visit_s,
+                };
+                self.broadcast(robot, &body);
+                first += proto::MAX_IDLENESS_NODES;
             }
         }
     }
@@ -681,15 +720,16 @@ impl<'m> World<'m> {
         };
         self.motions[victim].alive = false;
         self.alive -= 1;
-        // Announce it to the survivors through the same lossy links, as the
-        // reference's monitor does.
-        let monitor = monitor_link(self.motions.len());
-        self.broadcast(
-            monitor,
-            &Body::AttritionNotice {
-                lost: victim as AgentId,
-            },
-        );
+        // Announce it to the survivors through the same lossy links: from
+        // the monitor, as the reference's does, or as each survivor sees
+        // the victim's liveliness token vanish.
+        let notice = Body::AttritionNotice {
+            lost: victim as AgentId,
+        };
+        match self.cfg.info.loss_notices {
+            LossNotices::Monitor => self.broadcast(monitor_link(self.motions.len()), &notice),
+            LossNotices::Liveliness => self.broadcast(victim, &notice),
+        }
         while let Some((sender, body)) = self.in_flight.pop_front() {
             self.broadcast(sender, &body);
         }

@@ -51,6 +51,7 @@ fn matmul_rate(rows: usize, k: usize, n: usize) -> f64 {
 }
 
 fn main() {
+    model_export::alloc::keep_freed_memory();
     let cfg = TrainConfig::load(CONFIG).expect("the lean config");
     let threads = std::env::var("RAYON_NUM_THREADS").unwrap_or_else(|_| "default".into());
     println!(
@@ -62,7 +63,7 @@ fn main() {
     );
 
     // The peak: the products of the update's largest batches.
-    let shapes = [(65_536, 32, 32), (65_536, 64, 64), (2_048, 2_449, 64)];
+    let shapes = [(65_536, 32, 32), (65_536, 64, 64), (65_536, 20, 64)];
     let mut peak = 0.0f64;
     for (r, k, n) in shapes {
         let g = matmul_rate(r, k, n);
@@ -70,7 +71,7 @@ fn main() {
         println!("matmul [{r} × {k}] · [{k} × {n}]: {g:.1} GFLOP/s");
     }
 
-    let mut learner = Learner::from_config(&cfg, cfg.env.env_config().state_dim()).unwrap();
+    let mut learner = Learner::from_config(&cfg, model_export::env::STATE_DIM).unwrap();
     let (mut collect_s, mut update_s, mut decisions, mut flops, mut samples) =
         (Vec::new(), Vec::new(), 0u64, 0.0f64, 0usize);
     for update in 0..3 {

@@ -5,6 +5,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use firmware_agent::inform::{InformationModel, LossNotices};
+
 use crate::env::EnvConfig;
 
 /// Which training graphs to draw.
@@ -57,9 +59,12 @@ pub struct EnvSection {
     pub obs_radius_m: f64,
     pub comms: f64,
     pub episode_s: f64,
-    pub critic_max_nodes: usize,
     pub alpha: f64,
     pub beta: f64,
+    /// Belief digests every this many seconds (0: none), through the lossy
+    /// links (`firmware_agent::inform`; the onboard agent's by default).
+    pub digest_period_s: f64,
+    pub loss_notices: LossNotices,
 }
 
 impl Default for EnvSection {
@@ -73,9 +78,10 @@ impl Default for EnvSection {
             obs_radius_m: e.obs_radius_m,
             comms: e.comms,
             episode_s: 600.0,
-            critic_max_nodes: e.critic_max_nodes,
             alpha: e.alpha,
             beta: e.beta,
+            digest_period_s: e.info.digest_period_s.unwrap_or(0.0),
+            loss_notices: e.info.loss_notices,
         }
     }
 }
@@ -91,7 +97,10 @@ impl EnvSection {
             attrition_s: Vec::new(),
             alpha: self.alpha,
             beta: self.beta,
-            critic_max_nodes: self.critic_max_nodes,
+            info: InformationModel {
+                digest_period_s: (self.digest_period_s > 0.0).then_some(self.digest_period_s),
+                loss_notices: self.loss_notices,
+            },
         }
     }
 }
@@ -113,6 +122,9 @@ pub struct PpoSection {
     pub huber_delta: f64,
     pub actor_lr: f64,
     pub critic_lr: f64,
+    /// Threads a gradient step's mini-batch is split over
+    /// (`mappo::PpoConfig::threads`).
+    pub threads: usize,
 }
 
 impl Default for PpoSection {
@@ -132,6 +144,7 @@ impl Default for PpoSection {
             huber_delta: 10.0,
             actor_lr: 3e-4,
             critic_lr: 5e-4,
+            threads: 2,
         }
     }
 }
@@ -274,6 +287,9 @@ impl TrainConfig {
         if !(self.env.speed_mps > 0.0 && self.env.episode_s > 0.0) {
             return bad("env.speed_mps", "and env.episode_s must be positive");
         }
+        if !(self.env.digest_period_s.is_finite() && self.env.digest_period_s >= 0.0) {
+            return bad("env.digest_period_s", "must be ≥ 0 seconds (0: no digests)");
+        }
         if !(0.0..=1.0).contains(&self.env.comms) {
             return bad("env.comms", "must be a fraction between 0 and 1");
         }
@@ -283,12 +299,6 @@ impl TrainConfig {
         }
         if self.graphs.min_nodes < 2 || self.graphs.max_nodes < self.graphs.min_nodes {
             return bad("graphs.min_nodes", "must be ≥ 2 and ≤ graphs.max_nodes");
-        }
-        if self.graphs.max_nodes.max(40) > self.env.critic_max_nodes {
-            return bad(
-                "env.critic_max_nodes",
-                "must hold the largest training graph (and 40, the lattice's)",
-            );
         }
         let v = &self.validation;
         if v.agents.is_empty() != (v.graphs == 0) || v.agents.contains(&0) {

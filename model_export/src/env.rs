@@ -23,6 +23,7 @@
 //! Peers appear in the observation where the agent sees them (exact), or
 //! where their last intent puts them (dead reckoning at the fleet speed).
 
+use firmware_agent::inform::InformationModel;
 use firmware_agent::map::{MAX_DEGREE, Map};
 use firmware_agent::observation::{Observation, ObservationError, ObservationLimits, Observer};
 use hil_sim::faults::LossModel;
@@ -47,8 +48,9 @@ pub struct EnvConfig {
     pub attrition_s: Vec<f64>,
     pub alpha: f64,
     pub beta: f64,
-    /// The critic's state is padded to this many nodes.
-    pub critic_max_nodes: usize,
+    /// Digests and loss notices (`firmware_agent::inform`): the onboard
+    /// agent's by default, so the policy trains on what it will get.
+    pub info: InformationModel,
 }
 
 impl Default for EnvConfig {
@@ -62,18 +64,13 @@ impl Default for EnvConfig {
             attrition_s: Vec::new(),
             alpha: 1.0,
             beta: 0.5,
-            critic_max_nodes: 48,
+            info: InformationModel::ONBOARD,
         }
     }
 }
 
-impl EnvConfig {
-    /// Width of [`PatrolEnv::global_state`].
-    pub fn state_dim(&self) -> usize {
-        let n = self.critic_max_nodes;
-        3 * n + n * n + 1
-    }
-}
+/// Width of [`PatrolEnv::global_state`], whatever the map.
+pub const STATE_DIM: usize = 20;
 
 /// How one agent's open transition ended.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -103,8 +100,6 @@ pub enum Step {
 pub enum EnvError {
     #[error("{0}")]
     Observation(#[from] ObservationError),
-    #[error("the map has {nodes} nodes but the critic holds {max}")]
-    CriticTooSmall { nodes: usize, max: usize },
     #[error("at least one agent is needed")]
     NoAgents,
 }
@@ -150,6 +145,7 @@ impl<'m> PatrolEnv<'m> {
             },
             attrition_s: cfg.attrition_s.clone(),
             seed,
+            info: cfg.info,
             ..WorldConfig::default()
         };
         PatrolEnv::with_world(map, cfg, world_cfg, starts)
@@ -167,12 +163,6 @@ impl<'m> PatrolEnv<'m> {
         if starts.is_empty() || starts.len() != cfg.agents {
             return Err(EnvError::NoAgents);
         }
-        if map.node_count() > cfg.critic_max_nodes {
-            return Err(EnvError::CriticTooSmall {
-                nodes: map.node_count(),
-                max: cfg.critic_max_nodes,
-            });
-        }
         let limits = ObservationLimits {
             max_map_nodes: map.node_count(),
             max_agents: cfg.agents,
@@ -186,7 +176,7 @@ impl<'m> PatrolEnv<'m> {
         Ok(PatrolEnv {
             open: vec![None; cfg.agents],
             observer: Observer::new(limits, cfg.speed_mps),
-            state: vec![0.0; cfg.state_dim()],
+            state: vec![0.0; STATE_DIM],
             world,
             cfg,
             finished: false,
@@ -281,46 +271,86 @@ impl<'m> PatrolEnv<'m> {
         self.observer.observation()
     }
 
-    /// The critic's view of the whole world (ground truth, centralised
-    /// training only): per node (padded to `critic_max_nodes`) the idleness
-    /// divided by the mean, the robots' presence (split between the two
-    /// ends of an edge by progress) and a one-hot of the node where the
-    /// deciding agent stands (rewards are per agent, so the value is too:
-    /// MAPPO's agent-specific global state), the normalised adjacency (edge
-    /// length / longest edge, 0 for none), and the episode's elapsed
-    /// fraction.
+    /// The critic's view of the world as the deciding agent's return sees
+    /// it (ground truth, centralised training only; [`STATE_DIM`] values
+    /// whatever the map's size, so one critic serves maps of any size).
+    ///
+    /// The return of a decision is the rewards of the agent's later visits
+    /// (`α·I_v/Ī`) and, discounted by the time left, the terminal `β·T/Ī`.
+    /// So the state says how much time is left (as fractions and as
+    /// `exp(−τ/τ₀)` for three horizons, which a linear layer combines into
+    /// `γ^τ`), how idle the map is against the time the fleet needs to cover
+    /// it (`S = N·ℓ̄/(k·v)`: nodes, mean edge length, robots alive, speed) and
+    /// against the episode's length (the terminal reward itself), how the
+    /// idleness is spread, how the fleet stands (robots alive, size of the
+    /// map and the fleet), and what the deciding agent faces (the
+    /// idleness of its node's neighbours, its distance to the nearest other
+    /// robot): rewards are per agent, so the value is too (MAPPO's
+    /// agent-specific global state).
     pub fn global_state(&self) -> &[f32] {
         &self.state
     }
 
     fn build_state(&mut self, agent: usize) {
-        let map = self.world.map();
+        let world = &self.world;
+        let map = world.map();
         let n = map.node_count();
-        let m = self.cfg.critic_max_nodes;
-        self.state.fill(0.0);
-        let truth = self.world.truth();
-        let mean = truth.mean_idleness().max(EPS);
-        for u in 0..n {
-            self.state[u] = (truth.idleness(u) / mean) as f32;
+        let truth = world.truth();
+        let (t, total) = (world.now(), self.cfg.episode_s);
+        let left = (total - t).max(0.0);
+        let alive: Vec<usize> = (0..world.robots()).filter(|&a| world.is_alive(a)).collect();
+        let k = alive.len().max(1) as f64;
+        let mean_edge = map.total_edge_length() as f64 / map.edge_count().max(1) as f64;
+        let cover_s = (n as f64 * mean_edge / (k * self.cfg.speed_mps)).max(EPS);
+        let idle: Vec<f64> = (0..n).map(|u| truth.idleness(u)).collect();
+        let mean = (idle.iter().sum::<f64>() / n as f64).max(EPS);
+        let max = idle.iter().copied().fold(0.0, f64::max);
+        let std = (idle.iter().map(|i| (i - mean).powi(2)).sum::<f64>() / n as f64).sqrt();
+        let here = world.node_of(agent);
+        let around: Vec<f64> = map
+            .neighbours(here)
+            .iter()
+            .map(|&v| truth.idleness(v as usize) / mean)
+            .collect();
+        let around_max = around.iter().copied().fold(0.0, f64::max);
+        let around_mean = around.iter().sum::<f64>() / around.len().max(1) as f64;
+        let me = world.position(agent);
+        let nearest = alive
+            .iter()
+            .filter(|&&a| a != agent)
+            .map(|&a| (world.position(a) - me).norm() as f64)
+            .fold(f64::INFINITY, f64::min);
+        let nearest = if nearest.is_finite() {
+            (nearest / mean_edge).min(20.0) / 20.0
+        } else {
+            1.0
+        };
+        let values = [
+            t / total,
+            left / total,
+            (-left / 100.0).exp(),
+            (-left / 400.0).exp(),
+            (-left / 1600.0).exp(),
+            (mean / cover_s).min(10.0) / 10.0,
+            (max / cover_s).min(20.0) / 20.0,
+            (std / cover_s).min(10.0) / 10.0,
+            (max / mean).min(20.0) / 20.0,
+            (self.cfg.beta * total / mean).min(200.0) / 200.0,
+            (self.cfg.beta * t / mean).min(200.0) / 200.0,
+            (total / cover_s).min(200.0) / 200.0,
+            k / world.robots().max(1) as f64,
+            k / 8.0,
+            n as f64 / 200.0,
+            (mean_edge / self.cfg.speed_mps / 60.0).min(5.0) / 5.0,
+            (around_max).min(10.0) / 10.0,
+            (around_mean).min(10.0) / 10.0,
+            map.degree(here) as f64 / MAX_DEGREE as f64,
+            nearest,
+        ];
+        debug_assert_eq!(values.len(), STATE_DIM);
+        for (s, v) in self.state.iter_mut().zip(values) {
+            *s = v as f32;
         }
-        for a in 0..self.world.robots() {
-            if !self.world.is_alive(a) {
-                continue;
-            }
-            let (from, to, f) = self.world.location(a);
-            self.state[m + from as usize] += (1.0 - f) as f32;
-            self.state[m + to as usize] += f as f32;
-        }
-        self.state[2 * m + self.world.node_of(agent) as usize] = 1.0;
-        let longest = (0..n as NodeId)
-            .flat_map(|u| map.neighbour_lengths(u).iter().copied())
-            .fold(f32::EPSILON, f32::max);
-        for u in 0..n as NodeId {
-            for (&v, &len) in map.neighbours(u).iter().zip(map.neighbour_lengths(u)) {
-                self.state[3 * m + u as usize * m + v as usize] = len / longest;
-            }
-        }
-        self.state[3 * m + m * m] = (self.world.now() / self.cfg.episode_s) as f32;
     }
 
     fn build_observation(&mut self, agent: usize) -> Result<(), EnvError> {
@@ -367,7 +397,6 @@ mod tests {
             obs_radius_m: f64::INFINITY,
             comms: 1.0,
             episode_s: 35.0,
-            critic_max_nodes: 4,
             ..EnvConfig::default()
         }
     }
@@ -431,7 +460,8 @@ mod tests {
                     decisions += 1;
                     // Both robots see each other (radius ∞): 4 map rows + 2 agents.
                     assert_eq!(env.observation().nodes, 6, "decision {decisions}");
-                    assert_eq!(env.global_state().len(), cfg(2).state_dim());
+                    assert_eq!(env.global_state().len(), STATE_DIM);
+                    assert!(env.global_state().iter().all(|x| x.is_finite()));
                     env.act(agent, decisions % 2);
                 }
                 Step::Done { closed } => {
@@ -490,7 +520,6 @@ mod tests {
             obs_radius_m: radius,
             comms,
             episode_s: 900.0,
-            critic_max_nodes: 40,
             ..EnvConfig::default()
         };
         (m, cfg)

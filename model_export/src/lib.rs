@@ -1,5 +1,6 @@
 //! MAGEC training, export and quantisation.
 //!
+//! - [`alloc`]: allocator settings for training (freed tensors kept);
 //! - [`batch`]: observations gathered into one batch of graphs for the actor;
 //! - [`config`]: the training configuration (TOML);
 //! - [`export`]: the actor as ONNX (f32 and int8) for the onboard runtime;
@@ -12,6 +13,7 @@
 //!   checkpoints);
 //! - [`validation`]: the fixed synthetic episodes checkpoints are chosen by.
 
+pub mod alloc;
 pub mod batch;
 pub mod config;
 pub mod env;

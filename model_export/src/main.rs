@@ -87,6 +87,7 @@ enum Command {
 }
 
 fn main() -> ExitCode {
+    model_export::alloc::keep_freed_memory();
     let cli: Cli = match hil_sim::cli::parse_args() {
         Ok(cli) => cli,
         Err(code) => return code,
@@ -187,7 +188,7 @@ fn run_eval(
     report_args: &ReportArgs,
 ) -> Result<(), String> {
     let learner = Learner::load(checkpoint).map_err(|e| e.to_string())?;
-    let scenario = args.scenario(StrategyKind::Cyclic);
+    let scenario = args.scenario(StrategyKind::Magec);
     let mut policy = LearnerPolicy::new(&learner, scenario.seed);
     let out = rollout::run_scenario(&scenario, &mut policy, greedy, report_args.out.is_some())
         .map_err(|e| e.to_string())?;

@@ -12,10 +12,11 @@
 //!    `W_l` is stored as two blocks, `W_node` (acting on `h_s`) and `W_edge`
 //!    (acting on the edge features `f_e`), so the node projection runs over
 //!    the `N` rows once and only an `E × H` gather and a cheap `E × 2 · 2 × H`
-//!    product run per edge; the sum of messages is scattered (scatter-add,
-//!    ONNX `ScatterElements(reduction="add")`) straight onto the root term,
-//!    the pattern the team found exports with dynamic `N`/`E`. Mathematically
-//!    this is exactly `lin_l(Σ concat) + lin_r(h)`.
+//!    product run per edge; the messages are added row by row onto the root
+//!    term at their target rows (`select_assign` with `Add`; the exported
+//!    graph sums them with the target incidence matrix instead, see
+//!    `export`). Mathematically this is exactly `lin_l(Σ concat) +
+//!    lin_r(h)`.
 //!    *Reference quirk (§7.3) not reproduced:* the reference overwrote the
 //!    last two channels of the hidden state with the edge features in layers
 //!    2–10; here they are concatenated, so no hidden channel is lost.
@@ -429,9 +430,12 @@ impl SageLayer {
         }
         let messages =
             self.lin_node.forward(h).select(0, source) + self.lin_edge.forward(edge_features);
-        let [_, width] = messages.dims();
-        let index = target.unsqueeze_dim::<2>(1).expand([edges, width]);
-        relu(root.scatter(0, index, messages, IndexingUpdateOp::Add))
+        // Rows added by their target row (`select_assign`, a 1-D index),
+        // not a `scatter` with the index expanded to every element: the
+        // same sum, without materialising and reading an `E × width` index
+        // tensor in the forward and backward passes (a fifth of an update's
+        // time in the profile).
+        relu(root.select_assign(0, target, messages, IndexingUpdateOp::Add))
     }
 }
 

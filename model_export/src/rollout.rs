@@ -4,7 +4,9 @@
 
 use std::time::Instant;
 
+use firmware_agent::inform::InformationModel;
 use firmware_agent::map::Map;
+use firmware_agent::strategy::StrategyKind;
 use hil_sim::scenario::{RunOutput, Scenario, ScenarioError};
 use hil_sim::world::{Start, WorldConfig, WorldSummary};
 
@@ -251,7 +253,13 @@ pub fn run_scenario_on(
     record_series: bool,
 ) -> Result<RunOutput, EvalError> {
     let started = Instant::now();
-    let (map, _, starts) = scenario.prepare_on(map)?;
+    // Placing the robots needs no strategy (and must not load an ONNX
+    // actor: the policy here is the caller's).
+    let placing = Scenario {
+        strategy: StrategyKind::Cyclic,
+        ..scenario.clone()
+    };
+    let (map, _, starts) = placing.prepare_on(map)?;
     let env = EnvConfig {
         agents: scenario.agents,
         speed_mps: scenario.speed_mps,
@@ -259,21 +267,26 @@ pub fn run_scenario_on(
         comms: scenario.comms,
         episode_s: scenario.duration_s,
         attrition_s: scenario.attrition_s.clone(),
-        // Only the actor acts here; the critic's state just has to fit.
-        critic_max_nodes: map.node_count(),
         ..EnvConfig::default()
     };
+    // The learned policy's information model unless the scenario sets one.
+    let world = WorldConfig {
+        info: scenario.info.unwrap_or(InformationModel::ONBOARD),
+        ..scenario.world_config(record_series)
+    };
+    let info = world.info.label();
     let episode = Episode {
         map: &map,
         env,
         seed: scenario.seed,
-        world: Some((scenario.world_config(record_series), starts)),
+        world: Some((world, starts)),
     };
     let mut r = run(&[episode], policy, greedy, false)?;
     Ok(RunOutput {
         summary: r.summaries.remove(0),
         map: map.name().to_string(),
         strategy: "magec".into(),
+        info,
         seed: scenario.seed,
         wall_s: started.elapsed().as_secs_f64(),
         series: r.series.remove(0),

@@ -37,7 +37,7 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::batch::ObsBatch;
 use crate::config::{GraphKind, TrainConfig};
-use crate::env::EnvConfig;
+use crate::env::{EnvConfig, STATE_DIM};
 use crate::mappo::{Learner, Snapshot};
 use crate::rollout::{self, Episode, Policy};
 use crate::validation::ValidationSet;
@@ -280,7 +280,6 @@ pub fn train(
         dir: out.to_path_buf(),
         problem,
     };
-    let state_dim = cfg.env.env_config().state_dim();
     let config_path = out.join("config.toml");
     let csv_path = out.join("progress.csv");
     let checkpoint = out.join("checkpoint.safetensors");
@@ -295,7 +294,7 @@ pub fn train(
                 });
             }
             std::fs::write(&config_path, &config_text).map_err(io(&config_path))?;
-            (Learner::from_config(cfg, state_dim)?, Vec::new())
+            (Learner::from_config(cfg, STATE_DIM)?, Vec::new())
         }
         Start::Resume => {
             let saved = std::fs::read_to_string(&config_path).map_err(io(&config_path))?;

@@ -87,22 +87,23 @@ impl ValidationSet {
                 let (map, _, starts) = scenario
                     .prepare_on(map.clone())
                     .map_err(|e| TrainError::Graph(format!("validation: {e}")))?;
+                let env = EnvConfig {
+                    agents,
+                    speed_mps: scenario.speed_mps,
+                    obs_radius_m: scenario.obs_radius_m,
+                    comms: scenario.comms,
+                    episode_s: scenario.duration_s,
+                    attrition_s: Vec::new(),
+                    ..cfg.env.env_config()
+                };
                 episodes.push(ValidationEpisode {
-                    env: EnvConfig {
-                        agents,
-                        speed_mps: scenario.speed_mps,
-                        obs_radius_m: scenario.obs_radius_m,
-                        comms: scenario.comms,
-                        episode_s: scenario.duration_s,
-                        attrition_s: Vec::new(),
-                        critic_max_nodes: cfg.env.critic_max_nodes,
-                        ..EnvConfig::default()
-                    },
                     // The learned policy's agents fold what they see into their belief.
                     world: WorldConfig {
                         fuse_perception: true,
+                        info: env.info,
                         ..scenario.world_config(false)
                     },
+                    env,
                     starts,
                     map,
                     reference_s: best.0,

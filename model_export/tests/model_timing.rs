@@ -110,7 +110,7 @@ fn actor_forward_backward_timing() {
 fn lean_update_timing() {
     use model_export::mappo::{Learner, Transition};
     use model_export::model::Preset;
-    let state_dim = 2401;
+    let state_dim = model_export::env::STATE_DIM;
     let mut learner = Learner::new(Preset::Lean, state_dim, 1);
     let mut trajectories = vec![Vec::new(); 10];
     for (g, obs) in observations(1000).into_iter().enumerate() {

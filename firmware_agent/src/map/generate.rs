@@ -9,7 +9,7 @@
 //! also what the file reader's insertion rule yields for such lists, so a
 //! generated map survives a write/read round trip unchanged.
 
-use nalgebra::Point2;
+use nalgebra::{Point2, Vector2};
 use proto::NodeId;
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
@@ -281,6 +281,170 @@ pub fn random_graph(p: &RandomGraphParams, seed: u64) -> Result<Map, StructureEr
     b.finish(format!("random-{n}-{seed}"), positions)
 }
 
+/// Shape of an office graph: corridors (long straight runs of nodes)
+/// branching off one another at right angles, rooms as short dead-end
+/// spurs off the corridors, and a few cross-links between corridors that
+/// run side by side (a second staircase, a through room).
+#[derive(Clone, Debug, PartialEq)]
+pub struct OfficeParams {
+    /// Nodes wanted (the graph has exactly this many).
+    pub nodes: usize,
+    /// Distance between consecutive corridor nodes, metres.
+    pub corridor_step_m: f32,
+    /// Length of a room spur, metres.
+    pub room_m: f32,
+    /// Chance that a corridor node gets a room (on one side).
+    pub room_chance: f32,
+    /// Corridor nodes per corridor, at most.
+    pub corridor_nodes: usize,
+    /// Cross-links wanted between distinct corridors.
+    pub loops: usize,
+}
+
+impl Default for OfficeParams {
+    fn default() -> Self {
+        OfficeParams {
+            nodes: 60,
+            corridor_step_m: 8.0,
+            room_m: 5.0,
+            room_chance: 0.4,
+            corridor_nodes: 12,
+            loops: 2,
+        }
+    }
+}
+
+/// A connected office graph (see [`OfficeParams`]): long edges along
+/// corridors, dead ends in the rooms, a tree-like core with a few loops.
+/// Degrees stay at most 4 (a junction: two corridor neighbours, a branch
+/// and a room) plus cross-links, within [`MAX_DEGREE`].
+pub fn office(p: &OfficeParams, seed: u64) -> Result<Map, StructureError> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let n = p.nodes;
+    if n == 0 || p.corridor_step_m <= 0.0 || p.room_m <= 0.0 || p.corridor_nodes == 0 {
+        return Err(StructureError::Empty);
+    }
+    let mut positions: Vec<Point2<f32>> = vec![Point2::origin()];
+    let mut b = Builder::new(n, MAX_DEGREE);
+    // Corridor nodes with their corridor and direction (the branch and room
+    // directions are perpendicular to it).
+    let mut corridor_of: Vec<Option<(usize, bool)>> = vec![Some((0, true))];
+    let mut corridors = 1usize;
+    // A point is free when no node is within half a room's length.
+    let free = |positions: &[Point2<f32>], q: Point2<f32>| {
+        positions
+            .iter()
+            .all(|r| (r - q).norm() >= 0.5 * p.room_m.min(p.corridor_step_m))
+    };
+    // Grow corridors from a node: along +/- the direction until blocked or
+    // long enough; each new node may get a room.
+    let mut tips: Vec<(usize, Vector2<f32>, bool)> =
+        vec![(0, Vector2::new(1.0, 0.0), true), (0, Vector2::new(-1.0, 0.0), true)];
+    let mut stalls = 0;
+    while positions.len() < n && stalls < 1000 {
+        let Some(&(from, dir, horizontal)) = tips.get(rng.random_range(0..tips.len().max(1)))
+        else {
+            break;
+        };
+        let corridor = corridor_of[from].map_or(corridors, |c| c.0);
+        let run = rng.random_range(1..=p.corridor_nodes);
+        let mut at = from;
+        let mut grew = false;
+        for _ in 0..run {
+            if positions.len() >= n {
+                break;
+            }
+            let q = positions[at] + dir * p.corridor_step_m;
+            if !free(&positions, q) || !b.can_add(at, positions.len()) {
+                break;
+            }
+            let v = positions.len();
+            positions.push(q);
+            corridor_of.push(Some((corridor, horizontal)));
+            b.add(at, v);
+            at = v;
+            grew = true;
+            // A room on one side.
+            if positions.len() < n && rng.random::<f32>() < p.room_chance {
+                let side = if rng.random::<bool>() { 1.0 } else { -1.0 };
+                let perp = Vector2::new(-dir.y, dir.x) * side;
+                let r = positions[v] + perp * p.room_m;
+                if free(&positions, r) && b.can_add(v, positions.len()) {
+                    let w = positions.len();
+                    positions.push(r);
+                    corridor_of.push(None);
+                    b.add(v, w);
+                }
+            }
+        }
+        if grew {
+            stalls = 0;
+            // The corridor may go on from its end, and a new corridor may
+            // branch off any of its nodes, at right angles.
+            tips.push((at, dir, horizontal));
+            let branch_from = rng.random_range(0..positions.len());
+            if let Some((_, h)) = corridor_of[branch_from] {
+                let d = if h {
+                    Vector2::new(0.0, 1.0)
+                } else {
+                    Vector2::new(1.0, 0.0)
+                };
+                let d = if rng.random::<bool>() { d } else { -d };
+                corridors += 1;
+                corridor_of[branch_from] = Some((corridors, !h));
+                tips.push((branch_from, d, !h));
+            }
+        } else {
+            stalls += 1;
+        }
+    }
+    // Too crowded to grow further: the rest as rooms off random corridor
+    // nodes, in any free direction (keeps the node count exact).
+    let mut guard = 0;
+    while positions.len() < n && guard < 100 * n {
+        guard += 1;
+        let v = rng.random_range(0..positions.len());
+        let angle = rng.random::<f32>() * std::f32::consts::TAU;
+        let r = positions[v] + Vector2::new(angle.cos(), angle.sin()) * p.room_m;
+        if free(&positions, r) && b.can_add(v, positions.len()) {
+            let w = positions.len();
+            positions.push(r);
+            corridor_of.push(None);
+            b.add(v, w);
+        }
+    }
+    if positions.len() < n {
+        return Err(StructureError::Empty);
+    }
+    // Cross-links: the shortest ones between nodes of distinct corridors
+    // that are not already close on the graph.
+    let mut pairs: Vec<(f32, usize, usize)> = Vec::new();
+    for a in 0..n {
+        for c in a + 1..n {
+            if let (Some((ca, _)), Some((cc, _))) = (corridor_of[a], corridor_of[c])
+                && ca != cc
+            {
+                let d = (positions[a] - positions[c]).norm();
+                if d <= 2.5 * p.corridor_step_m {
+                    pairs.push((d, a, c));
+                }
+            }
+        }
+    }
+    pairs.sort_by(|x, y| x.0.total_cmp(&y.0));
+    let mut added = 0;
+    for (_, a, c) in pairs {
+        if added >= p.loops {
+            break;
+        }
+        if b.can_add(a, c) {
+            b.add(a, c);
+            added += 1;
+        }
+    }
+    b.finish(format!("office-{n}-{seed}"), positions)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -346,5 +510,32 @@ mod tests {
             assert_eq!(back.neighbours(u), m.neighbours(u));
             assert!((back.position(u) - m.position(u)).norm() < 1e-4);
         }
+    }
+
+    #[test]
+    fn office_graphs_are_connected_corridors_with_dead_ends() {
+        for (nodes, seed) in [(10, 1), (60, 2), (200, 3), (150, 4)] {
+            let m = office(
+                &OfficeParams {
+                    nodes,
+                    ..OfficeParams::default()
+                },
+                seed,
+            )
+            .unwrap();
+            assert_eq!(m.node_count(), nodes);
+            // Connected: every node reachable (finite distances).
+            assert!((0..nodes as NodeId).all(|u| m.distance(0, u).is_finite()));
+            assert!((0..nodes as NodeId).all(|u| (1..=MAX_DEGREE).contains(&m.degree(u))));
+            let dead_ends = (0..nodes as NodeId).filter(|&u| m.degree(u) == 1).count();
+            assert!(dead_ends * 5 >= nodes, "{dead_ends} dead ends of {nodes}");
+            let longest = (0..nodes as NodeId)
+                .flat_map(|u| m.neighbour_lengths(u).iter().copied())
+                .fold(0.0f32, f32::max);
+            assert!(longest >= 7.9, "no corridor edge: longest {longest} m");
+        }
+        let a = office(&OfficeParams::default(), 9).unwrap();
+        let b = office(&OfficeParams::default(), 9).unwrap();
+        assert_eq!(a.positions(), b.positions());
     }
 }

@@ -14,7 +14,7 @@ mod paths;
 mod shipped;
 
 pub use format::{ParseError, ParseErrorKind, parse_graph, to_graph_format};
-pub use generate::{LatticeParams, RandomGraphParams, lattice, random_graph};
+pub use generate::{LatticeParams, OfficeParams, RandomGraphParams, lattice, office, random_graph};
 pub use shipped::{LoadError, SHIPPED_MAPS, initial_poses, load, shipped};
 
 use nalgebra::Point2;

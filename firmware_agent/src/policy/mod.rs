@@ -50,6 +50,15 @@ pub fn load(name_or_path: &str, capacity: Capacity) -> Result<Model, PolicyError
     }
 }
 
+/// The bytes of a shipped actor by name, or else of the file at
+/// `name_or_path` (what [`load`] would load).
+pub fn model_bytes(name_or_path: &str) -> std::io::Result<std::borrow::Cow<'static, [u8]>> {
+    match SHIPPED_MODELS.iter().find(|(n, _)| *n == name_or_path) {
+        Some((_, bytes)) => Ok(std::borrow::Cow::Borrowed(bytes)),
+        None => std::fs::read(name_or_path).map(std::borrow::Cow::Owned),
+    }
+}
+
 /// Padded input sizes of a plan.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Capacity {

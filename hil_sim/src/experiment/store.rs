@@ -34,6 +34,8 @@ pub struct RunRecord {
     pub map: String,
     pub agents: usize,
     pub strategy: String,
+    /// The information model (`firmware_agent::inform`), as a label.
+    pub info: String,
     pub model: String,
     pub duration_s: f64,
     pub speed_mps: f64,
@@ -82,7 +84,8 @@ pub struct StoredRun {
 pub fn scenario_id(s: &Scenario) -> String {
     let unseeded = Scenario {
         seed: 0,
-        model: model_of(s),
+        model: model_hash(s),
+        info: Some(s.info()),
         ..s.clone()
     };
     let json = serde_json::to_string(&unseeded).unwrap_or_default();
@@ -123,6 +126,19 @@ fn model_of(s: &Scenario) -> String {
     }
 }
 
+/// What identifies MAGEC's actor in a run's id: the SHA-256 of the file's
+/// bytes (a retrained model under the same name never reuses old runs);
+/// the name when the file cannot be read (the run then fails anyway).
+fn model_hash(s: &Scenario) -> String {
+    if s.strategy != firmware_agent::strategy::StrategyKind::Magec {
+        return String::new();
+    }
+    match firmware_agent::policy::model_bytes(&s.model) {
+        Ok(bytes) => format!("sha256:{}", hex::encode(Sha256::digest(&bytes))),
+        Err(_) => s.model.clone(),
+    }
+}
+
 /// The key of one run: its scenario id and seed.
 pub fn run_key(s: &Scenario) -> String {
     format!("{}-s{}", scenario_id(s), s.seed)
@@ -147,6 +163,7 @@ impl RunRecord {
             map: scenario.map.clone(),
             agents: scenario.agents,
             strategy: scenario.strategy.name().to_string(),
+            info: scenario.info().label(),
             model: model_of(scenario),
             duration_s: scenario.duration_s,
             speed_mps: scenario.speed_mps,

@@ -121,6 +121,9 @@ impl Setting {
             seed,
             start: self.start,
             model: self.model.clone(),
+            // Each strategy's own (`InformationModel::for_strategy`);
+            // reports state it per run.
+            info: None,
         }
     }
 

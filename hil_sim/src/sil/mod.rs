@@ -992,6 +992,9 @@ pub fn run(cfg: &SilConfig) -> Result<SilOutput, SilError> {
             summary,
             map: map.name().to_string(),
             strategy: sc.strategy.name().to_string(),
+            // Every agent process sends digests and watches liveliness,
+            // whatever its strategy.
+            info: firmware_agent::inform::InformationModel::ONBOARD.label(),
             seed: sc.seed,
             wall_s: started.elapsed().as_secs_f64(),
             series: truth.take_series(),

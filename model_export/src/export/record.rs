@@ -71,14 +71,12 @@ pub fn record(learner: &Learner, per_map: usize, seed: u64) -> Result<Vec<Record
         comms: headline.comms,
         episode_s: headline.duration_s,
         attrition_s: headline.attrition_s.clone(),
-        critic_max_nodes: cumberland.node_count(),
         ..EnvConfig::default()
     };
     let lattice = map::lattice(&LatticeParams::default(), derive_seed(seed, 77))
         .map_err(|e| failed(e.to_string()))?;
     let lattice_env = EnvConfig {
         agents: headline.agents,
-        critic_max_nodes: lattice.node_count(),
         ..EnvConfig::default()
     };
     let mut out = Vec::new();

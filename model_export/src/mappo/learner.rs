@@ -200,6 +200,7 @@ impl Learner {
             huber_delta: p.huber_delta as f32,
             actor_lr: p.actor_lr,
             critic_lr: p.critic_lr,
+            threads: p.threads,
             ..PpoConfig::preset(preset)
         };
         Learner::with_configs(
@@ -328,7 +329,10 @@ impl Learner {
 
     /// One gradient step on the samples `idx`; returns policy loss, value
     /// loss, entropy, approximate KL, clip fraction and the actor's and the
-    /// critic's gradient norms.
+    /// critic's gradient norms. The mini-batch is split over
+    /// [`PpoConfig::threads`] threads; each part's loss is weighted by its
+    /// share, so the summed gradients are those of the whole mini-batch's
+    /// mean loss.
     fn step(
         &mut self,
         idx: &[usize],
@@ -337,63 +341,42 @@ impl Learner {
         targets: &[f32],
         advantages: &[f32],
     ) -> [f64; 7] {
-        let dev = &self.device;
-        let b = idx.len();
-        let mut batch = ObsBatch::new();
-        let mut states = Vec::with_capacity(b * self.state_dim);
-        for &i in idx {
-            batch.extend(&samples[i].0.obs);
-            states.extend_from_slice(&samples[i].0.state);
-        }
-        let pick = |v: &[f32]| -> Vec<f32> { idx.iter().map(|&i| v[i]).collect() };
-        let t1 = |v: Vec<f32>| Tensor::<1>::from_data(TensorData::new(v, [b]), dev);
-        let old_lp_host: Vec<f32> = idx.iter().map(|&i| samples[i].0.log_prob).collect();
-        let actions: Vec<i64> = idx
-            .iter()
-            .map(|&i| samples[i].0.action.min(MAX_DEGREE - 1) as i64)
-            .collect();
-
-        let log_p = log_softmax(self.actor.logits(&batch, dev), 1);
-        let new_lp = action_log_probs(
-            log_p.clone(),
-            Tensor::<1, Int>::from_data(TensorData::new(actions, [b]), dev),
-        );
-        let ent = entropy(log_p).mean();
-        let surrogate = clipped_surrogate(
-            new_lp.clone(),
-            t1(old_lp_host.clone()),
-            t1(pick(advantages)),
-            self.ppo.clip,
-        );
-        let values = self
-            .critic
-            .values(states_tensor(states, b, self.state_dim, dev));
-        let vloss = value_loss(
-            values,
-            t1(pick(old_values)),
-            t1(pick(targets)),
-            self.ppo.clip,
-            self.ppo.huber_delta,
-            self.ppo.clipped_value_loss,
-        );
-        let scalar = |t: &Tensor<1>| t.clone().into_scalar::<f32>() as f64;
-        let (p, v, e) = (scalar(&surrogate), scalar(&vloss), scalar(&ent));
-        let new_lp_host = new_lp.try_into_vec_as::<f32>().expect("flex reads back");
-        let (mut kl, mut clipped) = (0.0f64, 0usize);
-        for (new, old) in new_lp_host.iter().zip(&old_lp_host) {
-            let d = (*new - *old) as f64;
-            let ratio = d.exp();
-            kl += ratio - 1.0 - d;
-            if (ratio - 1.0).abs() > self.ppo.clip as f64 {
-                clipped += 1;
+        let parts = self.ppo.threads.clamp(1, idx.len());
+        let chunk = idx.len().div_ceil(parts);
+        let data = StepData {
+            samples,
+            old_values,
+            targets,
+            advantages,
+            total: idx.len(),
+        };
+        let results: Vec<PartResult> = if parts == 1 {
+            vec![self.part(idx, &data)]
+        } else {
+            let this = &*self;
+            std::thread::scope(|scope| {
+                let handles: Vec<_> = idx
+                    .chunks(chunk)
+                    .map(|part| scope.spawn(|| this.part(part, &data)))
+                    .collect();
+                handles
+                    .into_iter()
+                    .map(|h| h.join().unwrap_or_else(|p| std::panic::resume_unwind(p)))
+                    .collect()
+            })
+        };
+        let mut stats = [0.0f64; 5];
+        let mut grads = results.into_iter().map(|r| {
+            for (s, x) in stats.iter_mut().zip(r.stats) {
+                *s += x;
             }
+            (r.actor, r.critic)
+        });
+        let (mut actor_grads, mut critic_grads) = grads.next().expect("at least one part");
+        for (a, c) in grads {
+            add_gradients(&self.actor, &mut actor_grads, a);
+            add_gradients(&self.critic, &mut critic_grads, c);
         }
-
-        let total = actor_loss(surrogate, ent, self.ppo.entropy_coef)
-            + vloss.mul_scalar(self.ppo.value_loss_coef);
-        let mut grads = total.backward();
-        let mut actor_grads = GradientsParams::from_module(&mut grads, &self.actor);
-        let mut critic_grads = GradientsParams::from_module(&mut grads, &self.critic);
         let max = self.ppo.max_grad_norm;
         let actor_norm = clip_global_norm(&self.actor, &mut actor_grads, max);
         let critic_norm = clip_global_norm(&self.critic, &mut critic_grads, max);
@@ -403,15 +386,86 @@ impl Learner {
         self.critic = self
             .critic_optim
             .step(self.ppo.critic_lr, self.critic.clone(), critic_grads);
-        [
-            p,
-            v,
-            e,
-            kl / b as f64,
-            clipped as f64 / b as f64,
-            actor_norm,
-            critic_norm,
-        ]
+        let [p, v, e, kl, clipped] = stats;
+        [p, v, e, kl, clipped, actor_norm, critic_norm]
+    }
+
+    /// Forward and backward of one part of a mini-batch: its gradients, and
+    /// its share of the step's statistics (means weighted by its size).
+    ///
+    /// Each part works on a fork of the networks (the same values and
+    /// parameter ids, an autodiff graph of its own): parts whose graphs
+    /// shared the parameters' leaves would be merged into one graph by
+    /// burn's autodiff, whose locks deadlock when two threads then run
+    /// backward and record steps at once (seen with burn 0.22).
+    fn part(&self, idx: &[usize], d: &StepData) -> PartResult {
+        let dev = &self.device;
+        let actor = self.actor.clone().fork(dev);
+        let critic = self.critic.clone().fork(dev);
+        let b = idx.len();
+        let weight = b as f64 / d.total as f64;
+        let mut batch = ObsBatch::new();
+        let mut states = Vec::with_capacity(b * self.state_dim);
+        for &i in idx {
+            batch.extend(&d.samples[i].0.obs);
+            states.extend_from_slice(&d.samples[i].0.state);
+        }
+        let pick = |v: &[f32]| -> Vec<f32> { idx.iter().map(|&i| v[i]).collect() };
+        let t1 = |v: Vec<f32>| Tensor::<1>::from_data(TensorData::new(v, [b]), dev);
+        let old_lp_host: Vec<f32> = idx.iter().map(|&i| d.samples[i].0.log_prob).collect();
+        let actions: Vec<i64> = idx
+            .iter()
+            .map(|&i| d.samples[i].0.action.min(MAX_DEGREE - 1) as i64)
+            .collect();
+
+        let log_p = log_softmax(actor.logits(&batch, dev), 1);
+        let new_lp = action_log_probs(
+            log_p.clone(),
+            Tensor::<1, Int>::from_data(TensorData::new(actions, [b]), dev),
+        );
+        let ent = entropy(log_p).mean();
+        let surrogate = clipped_surrogate(
+            new_lp.clone(),
+            t1(old_lp_host.clone()),
+            t1(pick(d.advantages)),
+            self.ppo.clip,
+        );
+        let values = critic.values(states_tensor(states, b, self.state_dim, dev));
+        let vloss = value_loss(
+            values,
+            t1(pick(d.old_values)),
+            t1(pick(d.targets)),
+            self.ppo.clip,
+            self.ppo.huber_delta,
+            self.ppo.clipped_value_loss,
+        );
+        let scalar = |t: &Tensor<1>| t.clone().into_scalar::<f32>() as f64;
+        let (p, v, e) = (scalar(&surrogate), scalar(&vloss), scalar(&ent));
+        let new_lp_host = new_lp.try_into_vec_as::<f32>().expect("flex reads back");
+        let (mut kl, mut clipped) = (0.0f64, 0usize);
+        for (new, old) in new_lp_host.iter().zip(&old_lp_host) {
+            let delta = (*new - *old) as f64;
+            let ratio = delta.exp();
+            kl += ratio - 1.0 - delta;
+            if (ratio - 1.0).abs() > self.ppo.clip as f64 {
+                clipped += 1;
+            }
+        }
+        let total = (actor_loss(surrogate, ent, self.ppo.entropy_coef)
+            + vloss.mul_scalar(self.ppo.value_loss_coef))
+        .mul_scalar(weight as f32);
+        let mut grads = total.backward();
+        PartResult {
+            actor: GradientsParams::from_module(&mut grads, &actor),
+            critic: GradientsParams::from_module(&mut grads, &critic),
+            stats: [
+                p * weight,
+                v * weight,
+                e * weight,
+                kl / d.total as f64,
+                clipped as f64 / d.total as f64,
+            ],
+        }
     }
 
     /// Writes actor, critic, their configurations, the PPO settings, the
@@ -573,6 +627,47 @@ impl Snapshot {
             .map(|v| self.value_norm.denormalize(v))
             .collect()
     }
+}
+
+/// What every part of a gradient step reads.
+struct StepData<'a> {
+    samples: &'a [(&'a Transition, f32, f32)],
+    old_values: &'a [f32],
+    targets: &'a [f32],
+    advantages: &'a [f32],
+    /// Samples in the whole mini-batch.
+    total: usize,
+}
+
+/// One part's gradients and statistics ([`Learner::part`]).
+struct PartResult {
+    actor: GradientsParams,
+    critic: GradientsParams,
+    stats: [f64; 5],
+}
+
+/// Adds `more`'s gradients of `module`'s parameters into `into`.
+fn add_gradients<M: Module>(module: &M, into: &mut GradientsParams, mut more: GradientsParams) {
+    struct Add<'a> {
+        into: &'a mut GradientsParams,
+        more: &'a mut GradientsParams,
+    }
+    impl ModuleVisitor for Add<'_> {
+        fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+            let Some(g) = self.more.remove::<D>(param.id) else {
+                return;
+            };
+            let sum = match self.into.remove::<D>(param.id) {
+                Some(mine) => mine + g,
+                None => g,
+            };
+            self.into.register(param.id, sum);
+        }
+    }
+    module.visit(&mut Add {
+        into,
+        more: &mut more,
+    });
 }
 
 /// Where [`Learner::save`] puts the optimisers' state for `checkpoint`:

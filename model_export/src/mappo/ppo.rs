@@ -27,6 +27,16 @@ pub struct PpoConfig {
     pub adam_eps: f32,
     pub actor_lr: f64,
     pub critic_lr: f64,
+    /// Threads each gradient step's mini-batch is split over (data
+    /// parallel: every part's gradients, weighted by its share, are summed
+    /// before the one optimiser step). Results depend on it (float sums in
+    /// another order), so it is a setting; checkpoints without it read 1.
+    #[serde(default = "one")]
+    pub threads: usize,
+}
+
+fn one() -> usize {
+    1
 }
 
 impl PpoConfig {
@@ -47,6 +57,7 @@ impl PpoConfig {
             adam_eps: 1e-5,
             actor_lr: 3e-4,
             critic_lr: 5e-4,
+            threads: 1,
         }
     }
 
@@ -100,6 +111,7 @@ impl PpoConfig {
             (pos(self.adam_eps as f64), "adam_eps must be positive"),
             (pos(self.actor_lr), "actor_lr must be positive"),
             (pos(self.critic_lr), "critic_lr must be positive"),
+            ((1..=64).contains(&self.threads), "threads must be in 1..=64"),
         ];
         match checks.iter().find(|(ok, _)| !ok) {
             Some((_, problem)) => Err(format!("ppo: {problem}")),
