@@ -109,6 +109,10 @@ struct ExperimentArgs {
     /// Runs at once (default: the number of cores).
     #[arg(long, value_name = "N")]
     jobs: Option<usize>,
+    /// MAGEC's actor for every setting instead of the suite's (a shipped
+    /// model or an ONNX file: a candidate measured before it ships).
+    #[arg(long, value_name = "NAME|PATH")]
+    model: Option<String>,
 }
 
 #[derive(clap::Args)]
@@ -315,7 +319,10 @@ fn print_sil(out: &SilOutput) {
 }
 
 fn experiment(a: ExperimentArgs) -> Result<(), String> {
-    let suite = Suite::load(&a.suite, a.quick).map_err(|e| e.to_string())?;
+    let mut suite = Suite::load(&a.suite, a.quick).map_err(|e| e.to_string())?;
+    if let Some(m) = &a.model {
+        suite = suite.with_model(m);
+    }
     let jobs = a.jobs.unwrap_or_else(|| {
         std::thread::available_parallelism()
             .map(|n| n.get())
@@ -325,9 +332,13 @@ fn experiment(a: ExperimentArgs) -> Result<(), String> {
         return Err("--jobs must be at least 1".into());
     }
     let command = format!(
-        "hil-sim experiment --suite {}{} --out {}",
+        "hil-sim experiment --suite {}{}{} --out {}",
         a.suite,
         if a.quick { " --quick" } else { "" },
+        a.model
+            .as_ref()
+            .map(|m| format!(" --model {m}"))
+            .unwrap_or_default(),
         a.out.display()
     );
     let opts = experiment::Options {

@@ -514,6 +514,18 @@ impl Suite {
 
     /// Number of (setting, strategy, seed) triples over all groups, the same
     /// scenario in two groups counted twice.
+    /// The suite with MAGEC's actor replaced by `model` (a shipped name or
+    /// an ONNX file) in every setting: to measure a candidate policy with a
+    /// shipped suite.
+    pub fn with_model(mut self, model: &str) -> Suite {
+        for g in &mut self.groups {
+            for s in &mut g.settings {
+                s.model = model.to_string();
+            }
+        }
+        self
+    }
+
     pub fn planned_runs(&self) -> usize {
         self.groups
             .iter()

@@ -1,0 +1,78 @@
+#!/usr/bin/env python3
+"""Compares MAGEC in two runs of the same experiment suite (two policies).
+
+    scripts/compare-suites.py paper OLD/runs.csv NEW/runs.csv
+    scripts/compare-suites.py generalisation OLD/runs.csv NEW/runs.csv
+
+paper: MAGEC's time-averaged idleness and idleness at the end (mean over
+seeds) per setting, old and new. generalisation: per setting, MAGEC's
+time-averaged idleness over the best classic strategy's in that setting
+(mean over seeds of each), old and new, and a summary (median, worst, how
+many settings at or below 1.00 / 1.02 / 1.05). Markdown on stdout.
+"""
+import collections
+import csv
+import statistics
+import sys
+
+
+def setting(r):
+    return (r["map"], int(r["agents"]), r["obs_radius_m"], r["comms"], r["attrition_s"] or "none")
+
+
+def runs(path):
+    by = collections.defaultdict(list)
+    for r in csv.DictReader(open(path)):
+        by[(setting(r), r["strategy"])].append(r)
+    return by
+
+
+def mean(rows, col):
+    return statistics.mean(float(r[col]) for r in rows)
+
+
+def paper(old, new):
+    print("| map | robots | radius (m) | delivered | attrition (s) | n | old time-averaged (s) | new time-averaged (s) | old at the end (s) | new at the end (s) |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for (k, s) in sorted(old):
+        if s != "magec" or (k, s) not in new:
+            continue
+        a, b = old[(k, s)], new[(k, s)]
+        print(f"| {k[0]} | {k[1]} | {k[2]} | {float(k[3]):.0%} | {k[4]} | {len(a)} | "
+              f"{mean(a, 'avg_idleness_s'):.1f} | {mean(b, 'avg_idleness_s'):.1f} | "
+              f"{mean(a, 'tail_idleness_s'):.1f} | {mean(b, 'tail_idleness_s'):.1f} |")
+
+
+def ratios(by):
+    out = {}
+    for (k, s), rows in by.items():
+        if s != "magec":
+            continue
+        classic = [(mean(v, "avg_idleness_s"), st) for (kk, st), v in by.items() if kk == k and st != "magec"]
+        if classic:
+            best, who = min(classic)
+            out[k] = (mean(rows, "avg_idleness_s") / best, who, len(rows))
+    return out
+
+
+def generalisation(old, new):
+    a, b = ratios(old), ratios(new)
+    keys = sorted(set(a) & set(b))
+    print("| map | robots | radius (m) | delivered | attrition (s) | n | best classic | old ratio | new ratio |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for k in keys:
+        print(f"| {k[0]} | {k[1]} | {k[2]} | {float(k[3]):.0%} | {k[4]} | {a[k][2]} | {a[k][1]} | {a[k][0]:.3f} | {b[k][0]:.3f} |")
+    print()
+    print("| policy | settings | median ratio | worst ratio | ≤ 1.00 | ≤ 1.02 | ≤ 1.05 |")
+    print("|---|---|---|---|---|---|---|")
+    for name, d in (("old", a), ("new", b)):
+        v = [d[k][0] for k in keys]
+        print(f"| {name} | {len(v)} | {statistics.median(v):.3f} | {max(v):.3f} | "
+              f"{sum(x <= 1.0 for x in v)} | {sum(x <= 1.02 for x in v)} | {sum(x <= 1.05 for x in v)} |")
+
+
+if __name__ == "__main__":
+    if len(sys.argv) != 4 or sys.argv[1] not in ("paper", "generalisation"):
+        sys.exit(__doc__)
+    old, new = runs(sys.argv[2]), runs(sys.argv[3])
+    (paper if sys.argv[1] == "paper" else generalisation)(old, new)
