@@ -152,6 +152,7 @@ mod tests {
         // The placeholder is not passed on.
         assert_eq!(chunks[0].1[0], UNKNOWN_VISIT_S);
         let mut b = Belief::new(n);
+        b.assume_all_visited(1.0);
         b.record_visit(3, 50.0);
         for (first, values) in &chunks {
             assert!(b.merge_digest(*first, values, 100.0).0);
