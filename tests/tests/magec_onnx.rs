@@ -51,11 +51,23 @@ fn f32_onnx_reproduces_the_checkpoint_run() {
     }
 }
 
+/// Seeds for the int8-against-f32 comparison. One different decision sends
+/// a run down another trajectory, so the two files are compared as
+/// populations: over seeds a run's idleness varies by about 2 s (sd, 3 % of
+/// the mean), so the mean of 12 has a standard error near 0.6 s (1 %) and
+/// the 3 % bound is about three standard errors of the difference. Three
+/// seeds (the old test) left the bound within one standard error.
+const INT8_SEEDS: u64 = 12;
+
 #[test]
 fn int8_idleness_is_within_3_percent_of_f32() {
-    let mean = |model: &str| (0..SEEDS).map(|s| onnx_avg(model, s)).sum::<f64>() / SEEDS as f64;
+    let mean =
+        |model: &str| (0..INT8_SEEDS).map(|s| onnx_avg(model, s)).sum::<f64>() / INT8_SEEDS as f64;
     let (f32, int8) = (mean("magec-lean"), mean("magec-lean-int8"));
-    eprintln!("avg idleness over seeds 0-2: f32 {f32:.2} s, int8 {int8:.2} s");
+    eprintln!(
+        "avg idleness over seeds 0-{}: f32 {f32:.2} s, int8 {int8:.2} s",
+        INT8_SEEDS - 1
+    );
     assert!((int8 - f32).abs() <= 0.03 * f32, "f32 {f32}, int8 {int8}");
 }
 
