@@ -1,23 +1,30 @@
 //! The actor graph, checked on our side before tract sees it.
 //!
-//! tract trusts its input in places: an index, an axis or a name that a
-//! well-formed ONNX file cannot have makes it panic (found by `cargo fuzz`,
-//! `fuzz/README.md`: a slice index out of bounds while it folds a constant
-//! `Gather`, an `Unsqueeze` axis past the output's rank, a graph output no
-//! node produces). The loader's `catch_unwind` guard catches those where
-//! panics unwind, but a build may abort on a panic instead, so a file that
-//! would reach them is refused here, with an error that says why. So is a
-//! weight that is not a finite number, which no exporter writes: it makes
-//! tract's `QuantizeLinear` overflow an `i32` when the plan runs.
+//! tract trusts its input in places: an index, an axis, a length or a name
+//! that a well-formed ONNX file cannot have makes it panic (found by `cargo
+//! fuzz`, `fuzz/README.md`): a slice index out of bounds while it folds a
+//! constant `Gather`, or while it runs one whose indices are not row ids of
+//! its data; an `Unsqueeze` axis past the output's rank; a `Range` of
+//! negative length (an `assert!`); a graph output no node produces. The
+//! loader's and the runner's `catch_unwind` guards catch those where panics
+//! unwind, but the robot's build aborts on a panic (`[profile.onboard]`), so
+//! a file that would reach them is refused here, with an error that says
+//! why. So is a weight that is not a finite number, which no exporter
+//! writes: it makes tract's `QuantizeLinear` overflow an `i32` when the plan
+//! runs.
 //!
 //! The check walks the nodes in file order (ONNX requires topological
-//! order) and knows every tensor's rank, and where they are constant its
-//! dimensions and integer values. It accepts exactly the operators the
+//! order) and knows every tensor's rank, where they are constant its
+//! dimensions and integer values, and which tensors are laid out by node
+//! rows: `N`, the rows of `node_features`, is what the runtime's row ids
+//! (`edge_source`, `edge_target`, `action_rows`, which `Policy` checks
+//! against the observation) index. It accepts exactly the operators the
 //! exporter writes (`model_export::export`), each with its number of inputs
 //! and outputs, and checks every axis, index, shape and range operand that
-//! tract would use unchecked. It is no second type checker: dimensions that
-//! depend on the observation are left to tract, which reports a mismatch as
-//! an error.
+//! tract would use unchecked; a `Gather` with indices that are not constant
+//! must take row ids from a tensor of `N` rows, as the exporter's do. It is
+//! no second type checker: other dimensions are left to tract, which reports
+//! a mismatch as an error.
 
 use std::collections::HashMap;
 
@@ -44,6 +51,16 @@ struct Known {
     dims: Option<Vec<i64>>,
     /// The values of a constant integer tensor (row-major).
     ints: Option<Vec<i64>>,
+    /// Its first dimension is `N`, the rows of `node_features`.
+    rows: bool,
+    /// Its first dimension is 1.
+    single: bool,
+    /// An integer tensor whose every value is a row id, in `0..N`.
+    row_ids: bool,
+    /// A scalar equal to `N`.
+    is_n: bool,
+    /// A `Shape` whose first element is `N`.
+    shape_of_rows: bool,
 }
 
 impl Known {
@@ -51,6 +68,14 @@ impl Known {
         Known {
             rank,
             ..Known::default()
+        }
+    }
+
+    /// The tensor's single constant integer, if it is one.
+    fn constant(&self) -> Option<i64> {
+        match self.ints.as_deref() {
+            Some(&[v]) => Some(v),
+            _ => None,
         }
     }
 }
@@ -84,7 +109,13 @@ pub(super) fn check_graph(proto: &pb::ModelProto) -> Result<(), String> {
             .and_then(|t| t.value.as_ref())
             .and_then(|pb::type_proto::Value::TensorType(t)| t.shape.as_ref())
             .map_or(0, |s| s.dim.len());
-        define(&mut known, &input.name, Known::of_rank(rank))?;
+        let mut k = Known::of_rank(rank);
+        match input.name.as_str() {
+            "node_features" => k.rows = true,
+            "edge_source" | "edge_target" | "action_rows" => k.row_ids = true,
+            _ => {}
+        }
+        define(&mut known, &input.name, k)?;
     }
     for t in &graph.initializer {
         let k = initializer(t).map_err(|e| format!("weight {:?}: {e}", t.name))?;
@@ -190,8 +221,10 @@ fn initializer(t: &pb::TensorProto) -> Result<Known, String> {
     });
     Ok(Known {
         rank: t.dims.len(),
+        single: t.dims.first() == Some(&1),
         dims: Some(t.dims.clone()),
         ints,
+        ..Known::default()
     })
 }
 
@@ -212,9 +245,24 @@ fn normalise(axis: i64, rank: usize) -> Option<usize> {
     (0..rank).contains(&a).then_some(a as usize)
 }
 
-/// Rank of a numpy-style broadcast.
-fn broadcast(inputs: &[&Known]) -> usize {
-    inputs.iter().map(|k| k.rank).max().unwrap_or(0)
+/// A numpy-style broadcast: its rank, and its rows are `N` when some input
+/// of full rank has `N` rows and every other one of full rank `N` or 1.
+fn broadcast(inputs: &[&Known]) -> Known {
+    let rank = inputs.iter().map(|k| k.rank).max().unwrap_or(0);
+    let full: Vec<&&Known> = inputs.iter().filter(|k| k.rank == rank).collect();
+    Known {
+        rows: rank > 0 && full.iter().any(|k| k.rows) && full.iter().all(|k| k.rows || k.single),
+        ..Known::of_rank(rank)
+    }
+}
+
+/// `x`'s rows, for an operator that keeps its shape.
+fn same_rows(x: &Known) -> Known {
+    Known {
+        rows: x.rows,
+        single: x.single,
+        ..Known::of_rank(x.rank)
+    }
 }
 
 fn check_node(node: &pb::NodeProto, known: &HashMap<&str, Known>) -> Result<Known, String> {
@@ -248,16 +296,12 @@ fn check_node(node: &pb::NodeProto, known: &HashMap<&str, Known>) -> Result<Know
         .collect::<Result<_, _>>()?;
     let rank = |i: usize| inputs[i].rank;
     Ok(match node.op_type.as_str() {
-        "Add" | "Equal" | "Mul" | "Where" => Known::of_rank(broadcast(&inputs)),
-        "Cast" | "Relu" => Known::of_rank(rank(0)),
+        "Add" | "Equal" | "Mul" | "Where" => broadcast(&inputs),
+        "Cast" | "Relu" => same_rows(inputs[0]),
         "Identity" => inputs[0].clone(),
-        "Softmax" => {
+        "Softmax" | "LayerNormalization" => {
             axis(node, -1, rank(0))?;
-            Known::of_rank(rank(0))
-        }
-        "LayerNormalization" => {
-            axis(node, -1, rank(0))?;
-            Known::of_rank(rank(0))
+            same_rows(inputs[0])
         }
         "DequantizeLinear" | "QuantizeLinear" => {
             if inputs[1].rank == 1 {
@@ -265,7 +309,7 @@ fn check_node(node: &pb::NodeProto, known: &HashMap<&str, Known>) -> Result<Know
             } else if inputs[1].rank > 1 {
                 return Err("a scale of rank above 1".into());
             }
-            Known::of_rank(rank(0))
+            same_rows(inputs[0])
         }
         "Shape" => {
             if node
@@ -276,9 +320,9 @@ fn check_node(node: &pb::NodeProto, known: &HashMap<&str, Known>) -> Result<Know
                 return Err("Shape with start or end".into());
             }
             Known {
-                rank: 1,
                 dims: Some(vec![rank(0) as i64]),
-                ints: None,
+                shape_of_rows: inputs[0].rows,
+                ..Known::of_rank(1)
             }
         }
         "Gather" => gather(node, inputs[0], inputs[1])?,
@@ -292,7 +336,12 @@ fn check_node(node: &pb::NodeProto, known: &HashMap<&str, Known>) -> Result<Know
                     return Err(format!("axis {a} twice"));
                 }
             }
-            Known::of_rank(out)
+            Known {
+                rows: !seen[0] && inputs[0].rows,
+                single: seen[0] || inputs[0].single,
+                row_ids: inputs[0].row_ids,
+                ..Known::of_rank(out)
+            }
         }
         "Reshape" => {
             let shape = inputs[1]
@@ -314,28 +363,13 @@ fn check_node(node: &pb::NodeProto, known: &HashMap<&str, Known>) -> Result<Know
                     "shape {shape:?} copies a dimension the input lacks"
                 ));
             }
-            Known::of_rank(shape.len())
-        }
-        "Range" => {
-            if inputs.iter().any(|k| k.rank != 0) {
-                return Err("operands are not scalars".into());
+            Known {
+                single: shape.first() == Some(&1),
+                row_ids: inputs[0].row_ids,
+                ..Known::of_rank(shape.len())
             }
-            if let Some(delta) = inputs[2].ints.as_ref().and_then(|v| v.first()) {
-                if *delta == 0 {
-                    return Err("step 0".into());
-                }
-                if let (Some(start), Some(limit)) = (
-                    inputs[0].ints.as_ref().and_then(|v| v.first()),
-                    inputs[1].ints.as_ref().and_then(|v| v.first()),
-                ) {
-                    let len = (i128::from(*limit) - i128::from(*start)) / i128::from(*delta);
-                    if len > i128::from(MAX_RANGE_LEN) {
-                        return Err(format!("{len} elements"));
-                    }
-                }
-            }
-            Known::of_rank(1)
         }
+        "Range" => range(&inputs)?,
         "MatMul" | "MatMulInteger" => {
             let (a, b) = (rank(0), rank(1));
             if a == 0 || b == 0 {
@@ -346,12 +380,17 @@ fn check_node(node: &pb::NodeProto, known: &HashMap<&str, Known>) -> Result<Know
                     return Err("a zero point of rank above 1".into());
                 }
             }
-            Known::of_rank(match (a, b) {
+            let out = match (a, b) {
                 (1, 1) => 0,
                 (1, b) => b - 1,
                 (a, 1) => a - 1,
                 (a, b) => a.max(b),
-            })
+            };
+            Known {
+                // `[N, k] · [k, m]` has the rows of its left operand.
+                rows: a == 2 && b == 2 && inputs[0].rows,
+                ..Known::of_rank(out)
+            }
         }
         "Concat" => {
             let r = rank(0);
@@ -361,8 +400,11 @@ fn check_node(node: &pb::NodeProto, known: &HashMap<&str, Known>) -> Result<Know
             if !node.attribute.iter().any(|a| a.name == "axis") {
                 return Err("no axis".into());
             }
-            axis(node, 0, r)?;
-            Known::of_rank(r)
+            let a = axis(node, 0, r)?;
+            Known {
+                rows: a > 0 && inputs.iter().all(|k| k.rows),
+                ..Known::of_rank(r)
+            }
         }
         _ => unreachable!("operators are matched above"),
     })
@@ -370,19 +412,72 @@ fn check_node(node: &pb::NodeProto, known: &HashMap<&str, Known>) -> Result<Know
 
 /// `Gather`: the axis within the data's rank and, where both are
 /// constant, every index within the gathered dimension (tract folds a
-/// constant `Gather` without a bounds check).
+/// constant `Gather` without a bounds check). Indices that are not
+/// constant must be row ids, gathered along the rows of a tensor of `N`
+/// rows: tract's `Gather` does not check them when it runs either.
 fn gather(node: &pb::NodeProto, data: &Known, indices: &Known) -> Result<Known, String> {
     if data.rank == 0 {
         return Err("gathers from a scalar".into());
     }
     let a = axis(node, 0, data.rank)?;
-    if let (Some(dims), Some(values)) = (&data.dims, &indices.ints) {
-        let len = dims[a];
-        if let Some(bad) = values.iter().find(|&&i| !(-len..len).contains(&i)) {
-            return Err(format!("index {bad} outside 0..{len}"));
+    let rank = data.rank + indices.rank - 1;
+    match &indices.ints {
+        Some(values) => {
+            let len = data
+                .dims
+                .as_ref()
+                .map(|d| d[a])
+                .ok_or("constant indices into a dimension of unknown length")?;
+            if let Some(bad) = values.iter().find(|&&i| !(-len..len).contains(&i)) {
+                return Err(format!("index {bad} outside 0..{len}"));
+            }
+            Ok(Known {
+                is_n: data.shape_of_rows && values[..] == [0] && indices.rank == 0,
+                rows: a > 0 && data.rows,
+                ..Known::of_rank(rank)
+            })
         }
+        None if indices.row_ids && a == 0 && data.rows => Ok(Known::of_rank(rank)),
+        None => Err(
+            "indices that are not constant must be row ids (edge_source, \
+                     edge_target, action_rows) into a tensor of N rows"
+                .into(),
+        ),
     }
-    Ok(Known::of_rank(data.rank + indices.rank - 1))
+}
+
+/// `Range`: scalar operands, a constant start and a positive constant step,
+/// and a length tract can allot: with a constant limit, at most
+/// [`MAX_RANGE_LEN`] and not negative (tract asserts it); else the limit is
+/// `N` and the start at most 0. `Range(0, N, 1)` gives row ids, `N` of them.
+fn range(inputs: &[&Known]) -> Result<Known, String> {
+    if inputs.iter().any(|k| k.rank != 0) {
+        return Err("operands are not scalars".into());
+    }
+    let start = inputs[0].constant().ok_or("the start is not a constant")?;
+    let step = inputs[2].constant().ok_or("the step is not a constant")?;
+    if step < 1 {
+        return Err(format!("step {step}"));
+    }
+    match inputs[1].constant() {
+        Some(limit) => {
+            let span = i128::from(limit) - i128::from(start);
+            let len = (span + i128::from(step) - 1).div_euclid(i128::from(step));
+            if !(0..=i128::from(MAX_RANGE_LEN)).contains(&len) {
+                return Err(format!("{len} elements"));
+            }
+            Ok(Known::of_rank(1))
+        }
+        None if inputs[1].is_n && start <= 0 => {
+            let all_rows = start == 0 && step == 1;
+            Ok(Known {
+                rows: all_rows,
+                row_ids: all_rows,
+                ..Known::of_rank(1)
+            })
+        }
+        None => Err("the limit is neither a constant nor the node count".into()),
+    }
 }
 
 #[cfg(test)]
@@ -431,7 +526,7 @@ mod tests {
         }
     }
 
-    /// The three inputs that made tract 0.23.10 panic under `cargo fuzz`
+    /// The inputs that made tract 0.23.10 panic under `cargo fuzz`
     /// (fuzz/regressions/model_load/), rebuilt from a shipped actor.
     #[test]
     fn what_made_tract_panic_is_refused() {
@@ -448,6 +543,34 @@ mod tests {
         let out = m.graph.as_mut().unwrap().output.last_mut().unwrap();
         out.name.push('x');
         refused(&m, "is produced by no node");
+        // Range(0, N, -1): a negative length, which tract asserts against.
+        let mut m = shipped("magec-lean-int8");
+        set_constant(&mut m, "Range", 2, &[-1]);
+        refused(&m, "step -1");
+        let mut m = shipped("magec-lean");
+        m.graph.as_mut().unwrap().initializer.push(pb::TensorProto {
+            name: "start100".into(),
+            data_type: DataType::Int64 as i32,
+            int64_data: vec![100],
+            ..Default::default()
+        });
+        let r = nodes(&mut m)
+            .iter_mut()
+            .find(|n| n.op_type == "Range")
+            .unwrap();
+        r.input[0] = "start100".into();
+        refused(&m, "the limit is neither a constant nor the node count");
+        // A Gather of the action rows by themselves: indices that are row
+        // ids, but into a tensor of 15 rows, not N; tract's Gather runs off
+        // the end of it (an overflow, then a slice index out of bounds).
+        let mut m = shipped("magec-lean-int8");
+        let g = nodes(&mut m)
+            .iter_mut()
+            .filter(|n| n.op_type == "Gather")
+            .nth(2)
+            .unwrap();
+        g.input[0] = g.input[1].clone();
+        refused(&m, "into a tensor of N rows");
     }
 
     #[test]
