@@ -3,12 +3,17 @@
 
     scripts/compare-suites.py paper OLD/runs.csv NEW/runs.csv
     scripts/compare-suites.py generalisation OLD/runs.csv NEW/runs.csv
+    scripts/compare-suites.py ratios RUNS.csv
 
 paper: MAGEC's time-averaged idleness and idleness at the end (mean over
 seeds) per setting, old and new. generalisation: per setting, MAGEC's
 time-averaged idleness over the best classic strategy's in that setting
 (mean over seeds of each), old and new, and a summary (median, worst, how
-many settings at or below 1.00 / 1.02 / 1.05). Markdown on stdout.
+many settings at or below 1.00 / 1.02 / 1.05). ratios: one run of the
+generalisation suite, MAGEC against the best classic strategy per setting,
+summed up overall, per map, per fleet size, per delivery rate and with or
+without attrition (the suite's targets: at most 1.02 in 90 % of the
+settings, never above 1.15). Markdown on stdout.
 """
 import collections
 import csv
@@ -71,7 +76,43 @@ def generalisation(old, new):
               f"{sum(x <= 1.0 for x in v)} | {sum(x <= 1.02 for x in v)} | {sum(x <= 1.05 for x in v)} |")
 
 
+def summary_row(name, v):
+    return (f"| {name} | {len(v)} | {statistics.median(v):.3f} | {max(v):.3f} | "
+            f"{sum(x <= 1.0 for x in v)} | {sum(x <= 1.02 for x in v)} ({sum(x <= 1.02 for x in v) / len(v):.0%}) | "
+            f"{sum(x <= 1.15 for x in v)} |")
+
+
+def single(by):
+    r = ratios(by)
+    keys = sorted(r)
+    print("## MAGEC over the best classic strategy, per setting")
+    print()
+    print("Time-averaged idleness, mean over seeds, MAGEC's divided by the best classic strategy's in the same setting.")
+    print()
+    print("| map | robots | radius (m) | delivered | attrition (s) | n | best classic | ratio |")
+    print("|---|---|---|---|---|---|---|---|")
+    for k in keys:
+        print(f"| {k[0]} | {k[1]} | {k[2]} | {float(k[3]):.0%} | {k[4]} | {r[k][2]} | {r[k][1]} | {r[k][0]:.3f} |")
+    print()
+    print("## Summary")
+    print()
+    print("| settings | n | median ratio | worst ratio | ≤ 1.00 | ≤ 1.02 | ≤ 1.15 |")
+    print("|---|---|---|---|---|---|---|")
+    print(summary_row("all", [r[k][0] for k in keys]))
+    for label, part in (("map", lambda k: k[0]), ("robots", lambda k: k[1]),
+                        ("delivered", lambda k: f"{float(k[3]):.0%}"),
+                        ("attrition", lambda k: "none" if k[4] == "none" else "a robot lost")):
+        groups = collections.defaultdict(list)
+        for k in keys:
+            groups[part(k)].append(r[k][0])
+        for g in sorted(groups):
+            print(summary_row(f"{label} {g}", groups[g]))
+
+
 if __name__ == "__main__":
+    if len(sys.argv) == 3 and sys.argv[1] == "ratios":
+        single(runs(sys.argv[2]))
+        sys.exit(0)
     if len(sys.argv) != 4 or sys.argv[1] not in ("paper", "generalisation"):
         sys.exit(__doc__)
     old, new = runs(sys.argv[2]), runs(sys.argv[3])

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Cross-builds the onboard code (README "Onboard ARM build").
+# Cross-builds the onboard code (docs/onboard.md, "Onboard ARM build").
 #
 #   scripts/cross.sh TARGET [build|test]
 #

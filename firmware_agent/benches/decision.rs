@@ -1,6 +1,8 @@
 //! One learned decision on the robot: `Observation::build` plus
 //! `Policy::decide`, Cumberland with 6 agents, for the shipped f32 and int8
-//! actors. Single-threaded: tract runs on the calling thread unless told
+//! actors; the latency report also for the largest generated test map
+//! (`lattice-200`), where the observation's shortest-path features cost
+//! the most (`O(N²)` lookups). Single-threaded: tract runs on the calling thread unless told
 //! otherwise, and nothing here tells it.
 //!
 //! Before criterion runs, `main` prints what criterion does not: file sizes,
@@ -143,10 +145,10 @@ struct Setup {
     policies: Vec<(&'static str, Policy)>,
 }
 
-/// Prints sizes, load times and latency quantiles; returns what criterion
-/// measures next.
-fn report() -> Setup {
-    let map = shipped("cumberland").expect("cumberland is shipped");
+/// Prints sizes, load times and latency quantiles on `map_name`; returns
+/// what criterion measures next.
+fn report(map_name: &str) -> Setup {
+    let map = shipped(map_name).expect("a shipped map");
     let capacity = Capacity::for_map(&map, AGENTS);
     let states = states(&map);
     let mut obs = Observation::new(ObservationLimits {
@@ -154,7 +156,7 @@ fn report() -> Setup {
         max_agents: AGENTS,
     });
     println!(
-        "decision/cumberland-{AGENTS}: {} map nodes, plan {} rows × {} edges, {STATES} states",
+        "decision/{map_name}-{AGENTS}: {} map nodes, plan {} rows × {} edges, {STATES} states",
         map.node_count(),
         capacity.nodes,
         capacity.edges
@@ -242,12 +244,13 @@ fn report() -> Setup {
 }
 
 fn main() {
+    report("lattice-200");
     let Setup {
         map,
         states,
         mut obs,
         policies,
-    } = report();
+    } = report("cumberland");
     let mut c = Criterion::default().configure_from_args();
     let mut group = c.benchmark_group(format!("decision/cumberland-{AGENTS}"));
     for (name, mut policy) in policies {

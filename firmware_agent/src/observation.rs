@@ -12,13 +12,28 @@
 //!   (their edge lengths); an agent on the edge `u–v` is joined to `u` and `v`
 //!   (its distances to them). Every undirected edge appears in both
 //!   directions.
-//! - **Node features** `[idleness, degree, observable, agent, unobservable]`:
-//!   idleness is the belief's, min–max normalised over the map nodes (all 1
-//!   when equal; 0 on agent nodes); degree is the out-degree (agent edges
-//!   included) divided by [`MAX_DEGREE`] — the reference fed the raw count,
-//!   which grows without bound near crowds; the node type is one-hot instead
-//!   of an index into a learned embedding (the same function, and one op
-//!   fewer for the onboard runtime).
+//! - **Node features** `[idleness, relative idleness, degree, observable,
+//!   agent, unobservable, distance, owned, claimed, pull]` (version 2):
+//!   - idleness is the belief's, min–max normalised over the map nodes (all
+//!     1 when equal; 0 on agent nodes), and relative to the believed mean
+//!     (`min(I/Ī, 4)/4`): the first says which nodes are the most idle,
+//!     the second how idle they are, at any map's scale;
+//!   - degree is the out-degree (agent edges included) divided by
+//!     [`MAX_DEGREE`] — the reference fed the raw count, which grows without
+//!     bound near crowds; the node type is one-hot instead of an index into
+//!     a learned embedding (the same function, and one op fewer for the
+//!     onboard runtime);
+//!   - distance is the shortest path from the ego's node over the map's
+//!     diameter; *owned* is 1 where the ego is at least as close (by
+//!     shortest path) as every peer it knows of, *claimed* 1 where a known
+//!     peer stands or is heading; *pull* is the most owned relative
+//!     idleness reachable from the node, discounted by distance:
+//!     `max_v owned(v)·min(I_v/Ī, 4) / (1 + d(u, v)/ℓ̄) / 4`, `ℓ̄` the mean
+//!     edge length. A few message-passing layers see a few hops; these say
+//!     what lies further, so a decision can lean towards idle ground no
+//!     peer is nearer to (what partition- and auction-based strategies
+//!     compute) on maps of any size. Agent rows have only the type and
+//!     degree.
 //! - **Edge features** `[length, neighbour index]`: length min–max
 //!   normalised over all edges (the minimum is the 0 of an agent's own node,
 //!   so effectively length / longest); the neighbour index is the target's
@@ -40,16 +55,25 @@ use crate::strategy::Perception;
 
 /// Version of this contract. Bump it whenever a feature, its order or its
 /// normalisation changes.
-pub const OBSERVATION_VERSION: u32 = 1;
+pub const OBSERVATION_VERSION: u32 = 2;
 /// Features per node.
-pub const NODE_FEATURES: usize = 5;
+pub const NODE_FEATURES: usize = 10;
 /// Features per directed edge.
 pub const EDGE_FEATURES: usize = 2;
 
-/// Node type one-hot positions within the node features.
-const OBSERVABLE: usize = 2;
-const AGENT: usize = 3;
-const UNOBSERVABLE: usize = 4;
+/// Positions within the node features.
+const IDLENESS: usize = 0;
+const RELATIVE_IDLENESS: usize = 1;
+const DEGREE: usize = 2;
+const OBSERVABLE: usize = 3;
+const AGENT: usize = 4;
+const UNOBSERVABLE: usize = 5;
+const DISTANCE: usize = 6;
+const OWNED: usize = 7;
+const CLAIMED: usize = 8;
+const PULL: usize = 9;
+/// Relative idleness is capped at this many times the mean.
+const RELATIVE_CAP: f64 = 4.0;
 
 /// Buffer sizes. The defaults hold maps of 256 nodes with 32 agents.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -142,6 +166,10 @@ pub struct Observation {
     pub ego_row: usize,
     /// Raw (unnormalised) edge lengths, kept for the normalisation pass.
     lengths: Vec<f32>,
+    /// Per map node: the shortest distance from any known peer (metres).
+    peer_distance: Vec<f32>,
+    /// Per map node: relative idleness `min(I/Ī, 4)` if owned, else 0.
+    owned_idleness: Vec<f32>,
 }
 
 impl Observation {
@@ -160,6 +188,8 @@ impl Observation {
             action_mask: [false; MAX_DEGREE],
             ego_row: 0,
             lengths: vec![0.0; e],
+            peer_distance: vec![0.0; limits.max_map_nodes],
+            owned_idleness: vec![0.0; limits.max_map_nodes],
         }
     }
 
@@ -286,20 +316,28 @@ impl Observation {
             self.edge_features[e * EDGE_FEATURES] = (l - lo) / span;
         }
 
-        // Map node features: idleness (min–max over the map), degree, type.
-        let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+        // Map node features: idleness (min–max over the map and relative to
+        // the mean), type.
+        let (mut lo, mut hi, mut sum) = (f64::INFINITY, f64::NEG_INFINITY, 0.0);
         for u in 0..n as NodeId {
             let i = belief.idleness(u, now);
             lo = lo.min(i);
             hi = hi.max(i);
+            sum += i;
         }
+        let mean = sum / n as f64;
         for u in 0..n {
             let f = &mut self.node_features[u * NODE_FEATURES..(u + 1) * NODE_FEATURES];
             let i = belief.idleness(u as NodeId, now);
-            f[0] = if hi > lo {
+            f[IDLENESS] = if hi > lo {
                 ((i - lo) / (hi - lo)) as f32
             } else {
                 1.0
+            };
+            f[RELATIVE_IDLENESS] = if mean > 0.0 {
+                ((i / mean).clamp(0.0, RELATIVE_CAP) / RELATIVE_CAP) as f32
+            } else {
+                0.0
             };
             let ty = if observable.get(u).copied().unwrap_or(false) {
                 OBSERVABLE
@@ -311,11 +349,12 @@ impl Observation {
         // Degree = out-degree, counted from the edge list.
         for e in 0..self.edges {
             let s = self.edge_source[e] as usize;
-            self.node_features[s * NODE_FEATURES + 1] += 1.0;
+            self.node_features[s * NODE_FEATURES + DEGREE] += 1.0;
         }
         for r in 0..self.nodes {
-            self.node_features[r * NODE_FEATURES + 1] /= MAX_DEGREE as f32;
+            self.node_features[r * NODE_FEATURES + DEGREE] /= MAX_DEGREE as f32;
         }
+        self.fill_geometry(map, node, peers, mean);
 
         // Actions: the ego node's map neighbours in order.
         self.action_rows = [0; MAX_DEGREE];
@@ -325,6 +364,58 @@ impl Observation {
             self.action_mask[a] = true;
         }
         Ok(())
+    }
+
+    /// Distance, owned, claimed and pull of every map node (see the module
+    /// documentation), from shortest paths: `O(N·(P + N))` lookups.
+    fn fill_geometry(&mut self, map: &Map, node: NodeId, peers: &[KnownAgent], mean: f64) {
+        let n = map.node_count();
+        let diameter = map.diameter().max(f32::EPSILON);
+        let mean_edge =
+            (map.total_edge_length() / map.edge_count().max(1) as f32).max(f32::EPSILON);
+        self.peer_distance[..n].fill(f32::INFINITY);
+        for p in peers {
+            let claimed = match p.location {
+                Location::AtNode(u) => u,
+                Location::OnEdge { to, .. } => to,
+            };
+            self.node_features[claimed as usize * NODE_FEATURES + CLAIMED] = 1.0;
+            for v in 0..n as NodeId {
+                let d = match p.location {
+                    Location::AtNode(u) => map.distance(u, v),
+                    Location::OnEdge { from, to, position } => {
+                        let via = |end: NodeId| {
+                            (map.position(end) - position).norm() + map.distance(end, v)
+                        };
+                        via(from).min(via(to))
+                    }
+                };
+                let best = &mut self.peer_distance[v as usize];
+                *best = best.min(d);
+            }
+        }
+        for v in 0..n {
+            let mine = map.distance(node, v as NodeId);
+            let f = &mut self.node_features[v * NODE_FEATURES..(v + 1) * NODE_FEATURES];
+            f[DISTANCE] = mine / diameter;
+            let owned = mine <= self.peer_distance[v];
+            f[OWNED] = if owned { 1.0 } else { 0.0 };
+            self.owned_idleness[v] = if owned && mean > 0.0 {
+                (f[RELATIVE_IDLENESS] as f64 * RELATIVE_CAP) as f32
+            } else {
+                0.0
+            };
+        }
+        for u in 0..n {
+            let mut pull = 0.0f32;
+            for v in 0..n {
+                let w = self.owned_idleness[v];
+                if w > 0.0 {
+                    pull = pull.max(w / (1.0 + map.distance(u as NodeId, v as NodeId) / mean_edge));
+                }
+            }
+            self.node_features[u * NODE_FEATURES + PULL] = pull / RELATIVE_CAP as f32;
+        }
     }
 
     fn push_edge(&mut self, source: usize, target: usize, length: f32, index: f32) {
@@ -520,13 +611,62 @@ mod tests {
                 0.0, 0.0, 1.0, 0.0, 0.0, -1.0, 1.0, -1.0, 2.0, -1.0, 0.0, -1.0, 1.0, -1.0
             ]
         );
-        // Idleness at t = 10: 0, 2, 6 → min–max 0, 1/3, 1.
+        // Idleness at t = 10: 0, 2, 6 → min–max 0, 1/3, 1; mean 8/3, so
+        // relative 0, 0.75, 2.25 (over 4). Distances from the ego's node 1:
+        // 2, 0, 4 (diameter 6). The peer at (3, 0) on 1–2 is 3, 1, 3 m from
+        // the nodes, so the ego owns 0 and 1, and the peer claims 2. Pull:
+        // only node 1 is owned and idle (0.75), discounted by 1 + d/3 (mean
+        // edge 3 m): 0.75/(5/3), 0.75, 0.75/(7/3), over 4.
         let degree = |d: f32| d / MAX_DEGREE as f32;
-        assert_eq!(o.node(0), &[0.0, degree(2.0), 1.0, 0.0, 0.0]);
-        assert_eq!(o.node(1), &[1.0 / 3.0, degree(4.0), 1.0, 0.0, 0.0]);
-        assert_eq!(o.node(2), &[1.0, degree(3.0), 0.0, 0.0, 1.0]);
-        assert_eq!(o.node(3), &[0.0, degree(3.0), 0.0, 1.0, 0.0]);
-        assert_eq!(o.node(4), &[0.0, degree(2.0), 0.0, 1.0, 0.0]);
+        let want: [[f32; NODE_FEATURES]; 5] = [
+            [
+                0.0,
+                0.0,
+                degree(2.0),
+                1.0,
+                0.0,
+                0.0,
+                1.0 / 3.0,
+                1.0,
+                0.0,
+                0.45 / 4.0,
+            ],
+            [
+                1.0 / 3.0,
+                0.1875,
+                degree(4.0),
+                1.0,
+                0.0,
+                0.0,
+                0.0,
+                1.0,
+                0.0,
+                0.1875,
+            ],
+            [
+                1.0,
+                0.5625,
+                degree(3.0),
+                0.0,
+                0.0,
+                1.0,
+                2.0 / 3.0,
+                0.0,
+                1.0,
+                0.75 / (7.0 / 3.0) / 4.0,
+            ],
+            [0.0, 0.0, degree(3.0), 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+            [0.0, 0.0, degree(2.0), 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        ];
+        for (r, w) in want.iter().enumerate() {
+            for (k, (&got, &expected)) in o.node(r).iter().zip(w).enumerate() {
+                assert!(
+                    (got - expected).abs() < 1e-6,
+                    "row {r} feature {k}: {got} vs {expected} ({:?})",
+                    o.node(r)
+                );
+            }
+        }
         // Actions from node 1: to 0, then to 2.
         assert_eq!(&o.action_rows[..3], &[0, 2, 0]);
         assert_eq!(o.action_count(), 2);
@@ -538,7 +678,9 @@ mod tests {
         let b = Belief::new(3);
         let mut o = Observation::new(ObservationLimits::default());
         o.build(&m, &b, 5.0, 0, &[false; 3], &[]).unwrap();
-        assert!((0..3).all(|u| o.node(u)[0] == 1.0));
+        assert!((0..3).all(|u| o.node(u)[IDLENESS] == 1.0));
+        // Alone, the ego owns every node; nothing is claimed.
+        assert!((0..3).all(|u| o.node(u)[OWNED] == 1.0 && o.node(u)[CLAIMED] == 0.0));
         assert_eq!(
             o.build(&m, &b, 5.0, 9, &[false; 3], &[]),
             Err(ObservationError::UnknownNode { node: 9 })

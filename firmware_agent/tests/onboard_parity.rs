@@ -46,8 +46,8 @@ const FIXTURE: &str = concat!(
 /// fixture (recorded on an AMD EPYC with AVX2): bit-identical with each
 /// `TRACT_X86_KIND` cohort, with an AVX2 CPU under qemu and with aarch64
 /// under qemu; one ulp (6e-8) away with an SSE-only CPU under qemu, which
-/// a bit-for-bit comparison would have failed (README, "The onboard
-/// policy").
+/// a bit-for-bit comparison would have failed (docs/onboard.md, "The
+/// policy runtime").
 const PROBABILITY_TOLERANCE: f32 = 5e-3;
 
 /// The map the observation is taken on.

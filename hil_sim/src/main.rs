@@ -4,7 +4,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 use firmware_agent::config::FleetKeyHex;
-use firmware_agent::map::{SHIPPED_MAPS, shipped};
+use firmware_agent::map::{Family, SHIPPED_MAPS, SYNTHETIC_MAPS, shipped};
 use firmware_agent::strategy::StrategyKind;
 use firmware_agent::tour::{DEFAULT_RESTARTS, FLEET_TOUR_SEED, Tour};
 use std::path::PathBuf;
@@ -43,6 +43,8 @@ enum Command {
     Experiment(ExperimentArgs),
     /// Attack a running fleet without its key (forged, replayed and malformed frames) and print what was sent, as JSON: for security tests.
     Intruder(IntruderArgs),
+    /// Write a generated patrol graph (`firmware_agent::map::generate`) as a .graph file.
+    Generate(GenerateArgs),
     /// List the shipped maps with their size and cyclic tour length.
     Maps {
         /// Print JSON instead of a table.
@@ -93,6 +95,28 @@ struct SilArgs {
     /// With --faults campaign: print the campaign's plan (JSON with --json) and exit without running.
     #[arg(long)]
     plan_only: bool,
+}
+
+#[derive(clap::Args)]
+struct GenerateArgs {
+    /// lattice, random or office.
+    #[arg(long, value_parser = parse_family)]
+    family: Family,
+    /// Nodes (exactly).
+    #[arg(long)]
+    nodes: usize,
+    /// Typical distance between neighbours, metres.
+    #[arg(long, default_value_t = 10.0)]
+    spacing: f32,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// The .graph file to write.
+    #[arg(long, value_name = "FILE")]
+    out: PathBuf,
+}
+
+fn parse_family(s: &str) -> Result<Family, String> {
+    Family::parse(s).ok_or_else(|| format!("expected lattice, random or office, got {s:?}"))
 }
 
 #[derive(clap::Args)]
@@ -183,6 +207,7 @@ fn main() -> ExitCode {
         Command::Replay(args) => replay(args),
         Command::Intruder(args) => intruder(args),
         Command::Experiment(args) => experiment(args),
+        Command::Generate(args) => generate(args),
         Command::Maps { json } => {
             maps(json);
             Ok(())
@@ -453,9 +478,28 @@ fn replay(a: ReplayArgs) -> Result<(), String> {
     }
 }
 
+fn generate(a: GenerateArgs) -> Result<(), String> {
+    if !(a.spacing.is_finite() && a.spacing > 0.0) || a.nodes < 2 {
+        return Err("--spacing must be positive metres and --nodes at least 2".into());
+    }
+    let m = firmware_agent::map::generate(a.family, a.nodes, a.spacing, a.seed)
+        .map_err(|e| format!("cannot generate that graph: {e}"))?;
+    std::fs::write(&a.out, firmware_agent::map::to_graph_format(&m))
+        .map_err(|e| format!("{}: {e}", a.out.display()))?;
+    eprintln!(
+        "wrote {}: {} nodes, {} edges, {:.1} m of edges",
+        a.out.display(),
+        m.node_count(),
+        m.edge_count(),
+        m.total_edge_length()
+    );
+    Ok(())
+}
+
 fn maps(json: bool) {
     let rows: Vec<_> = SHIPPED_MAPS
         .iter()
+        .chain(SYNTHETIC_MAPS)
         .filter_map(|name| shipped(name))
         .map(|m| {
             let tour = Tour::solve(&m, DEFAULT_RESTARTS, FLEET_TOUR_SEED);

@@ -139,7 +139,12 @@ fn maps_lists_every_shipped_map_with_its_tour() {
     let (code, stdout, _) = hil_sim(&["maps", "--json"]);
     assert_eq!(code, 0);
     let rows: Vec<serde_json::Value> = serde_json::from_str(&stdout).unwrap();
-    assert_eq!(rows.len(), firmware_agent::map::SHIPPED_MAPS.len());
+    assert_eq!(
+        rows.len(),
+        firmware_agent::map::SHIPPED_MAPS.len() + firmware_agent::map::SYNTHETIC_MAPS.len()
+    );
+    let office = rows.iter().find(|r| r["name"] == "office-120").unwrap();
+    assert_eq!(office["nodes"].as_u64(), Some(120));
     let c = rows.iter().find(|r| r["name"] == "cumberland").unwrap();
     assert_eq!(
         (c["nodes"].as_u64(), c["edges"].as_u64()),

@@ -6,40 +6,36 @@
 use serde::{Deserialize, Serialize};
 
 use firmware_agent::inform::{InformationModel, LossNotices};
+use firmware_agent::map::Family;
 
 use crate::env::EnvConfig;
 
-/// Which training graphs to draw.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum GraphKind {
-    /// The paper's training map statistics (8 × 6 lattice, 40 nodes, 56 edges).
-    Lattice,
-    /// Random geometric graphs of the given size range.
-    Random,
-    /// Alternate lattice and random graphs.
-    Mixed,
-}
-
+/// The training graphs: each graph's family is drawn uniformly from
+/// `families`, its node count log-uniformly from `min_nodes..=max_nodes`
+/// (as many small graphs as large ones, per factor of size), and its
+/// spacing (a lattice's step, a random graph's typical distance, an office
+/// corridor's node step) uniformly from `min_spacing_m..=max_spacing_m`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct GraphConfig {
-    pub kind: GraphKind,
-    pub spacing_m: f32,
-    /// Node counts for random graphs, inclusive.
+    pub families: Vec<Family>,
     pub min_nodes: usize,
     pub max_nodes: usize,
+    pub min_spacing_m: f32,
+    pub max_spacing_m: f32,
     /// A fresh graph every this many episodes (the reference: every 20th reset).
     pub new_graph_every: usize,
 }
 
 impl Default for GraphConfig {
+    /// The paper's training map statistics: 40-node lattices, 5 m spacing.
     fn default() -> Self {
         GraphConfig {
-            kind: GraphKind::Lattice,
-            spacing_m: 5.0,
-            min_nodes: 20,
-            max_nodes: 44,
+            families: vec![Family::Lattice],
+            min_nodes: 40,
+            max_nodes: 40,
+            min_spacing_m: 5.0,
+            max_spacing_m: 5.0,
             new_graph_every: 1,
         }
     }
@@ -56,9 +52,28 @@ pub struct EnvSection {
     /// (the paper trained without attrition; its resilience was zero-shot).
     pub attrition_max: usize,
     pub speed_mps: f64,
+    /// Observation radius, metres: drawn uniformly from
+    /// `obs_radius_min_m..=obs_radius_m` per episode (a fixed radius by
+    /// default).
     pub obs_radius_m: f64,
+    pub obs_radius_min_m: Option<f64>,
+    /// Fraction of messages delivered: drawn uniformly from
+    /// `comms_min..=comms` per episode (fixed by default).
     pub comms: f64,
+    pub comms_min: Option<f64>,
+    /// The chance that an episode's losses come in bursts (Gilbert–Elliott)
+    /// rather than independently, with a mean burst length drawn from
+    /// `burst_min..=burst_max` messages.
+    pub burst_chance: f64,
+    pub burst_min: f64,
+    pub burst_max: f64,
+    /// Episode length, seconds; with `episode_cover_factor` > 0, at least
+    /// that many times the fleet's coverage time `N·ℓ̄/(k·v)` (nodes, mean
+    /// edge length, robots, speed), so that large maps with few robots
+    /// reach their steady state too, and at most `episode_max_s`.
     pub episode_s: f64,
+    pub episode_cover_factor: f64,
+    pub episode_max_s: f64,
     pub alpha: f64,
     pub beta: f64,
     /// Belief digests every this many seconds (0: none), through the lossy
@@ -76,8 +91,15 @@ impl Default for EnvSection {
             attrition_max: 0,
             speed_mps: e.speed_mps,
             obs_radius_m: e.obs_radius_m,
+            obs_radius_min_m: None,
             comms: e.comms,
+            comms_min: None,
+            burst_chance: 0.0,
+            burst_min: 2.0,
+            burst_max: 10.0,
             episode_s: 600.0,
+            episode_cover_factor: 0.0,
+            episode_max_s: 3600.0,
             alpha: e.alpha,
             beta: e.beta,
             digest_period_s: e.info.digest_period_s.unwrap_or(0.0),
@@ -93,6 +115,7 @@ impl EnvSection {
             speed_mps: self.speed_mps,
             obs_radius_m: self.obs_radius_m,
             comms: self.comms,
+            burst: None,
             episode_s: self.episode_s,
             attrition_s: Vec::new(),
             alpha: self.alpha,
@@ -185,6 +208,11 @@ pub struct ValidationSection {
     pub graphs: usize,
     /// Fleet sizes, each run on every graph.
     pub agents: Vec<usize>,
+    /// Fractions of messages delivered, each run with every graph and fleet
+    /// size (empty: the training's `env.comms`).
+    pub comms: Vec<f64>,
+    /// Observation radius of every validation episode, metres.
+    pub obs_radius_m: f64,
     pub duration_s: f64,
 }
 
@@ -193,6 +221,8 @@ impl Default for ValidationSection {
         ValidationSection {
             graphs: 4,
             agents: vec![2, 4, 6],
+            comms: Vec::new(),
+            obs_radius_m: 40.0,
             duration_s: 1800.0,
         }
     }
@@ -297,14 +327,63 @@ impl TrainConfig {
         if !unit(self.ppo.gamma_per_s) || !unit(self.ppo.lambda_per_s) {
             return bad("ppo.gamma_per_s", "and ppo.lambda_per_s must be in (0, 1]");
         }
-        if self.graphs.min_nodes < 2 || self.graphs.max_nodes < self.graphs.min_nodes {
-            return bad("graphs.min_nodes", "must be ≥ 2 and ≤ graphs.max_nodes");
+        let g = &self.graphs;
+        if g.families.is_empty() {
+            return bad("graphs.families", "must name at least one family");
+        }
+        if g.min_nodes < 4 || g.max_nodes < g.min_nodes || g.max_nodes > 256 {
+            return bad(
+                "graphs.min_nodes",
+                "must be ≥ 4, ≤ graphs.max_nodes, and graphs.max_nodes ≤ 256",
+            );
+        }
+        if !(g.min_spacing_m > 0.0
+            && g.max_spacing_m >= g.min_spacing_m
+            && g.max_spacing_m.is_finite())
+        {
+            return bad(
+                "graphs.min_spacing_m",
+                "must be positive and ≤ graphs.max_spacing_m",
+            );
+        }
+        let e = &self.env;
+        if e.comms_min.is_some_and(|c| !(0.0..=e.comms).contains(&c)) {
+            return bad("env.comms_min", "must be between 0 and env.comms");
+        }
+        if !(e.obs_radius_m > 0.0)
+            || e.obs_radius_min_m
+                .is_some_and(|r| !(r >= 0.0 && r <= e.obs_radius_m))
+        {
+            return bad(
+                "env.obs_radius_min_m",
+                "must be ≤ env.obs_radius_m, which must be positive",
+            );
+        }
+        if !(0.0..=1.0).contains(&e.burst_chance)
+            || !(e.burst_min >= 1.0 && e.burst_max >= e.burst_min && e.burst_max.is_finite())
+        {
+            return bad(
+                "env.burst_chance",
+                "must be a fraction, with 1 ≤ env.burst_min ≤ env.burst_max",
+            );
         }
         let v = &self.validation;
         if v.agents.is_empty() != (v.graphs == 0) || v.agents.contains(&0) {
             return bad(
                 "validation.agents",
                 "must list fleet sizes of at least 1 robot when validation.graphs is not 0",
+            );
+        }
+        if !(v.obs_radius_m >= 0.0) || v.comms.iter().any(|c| !(0.0..=1.0).contains(c)) {
+            return bad(
+                "validation.obs_radius_m",
+                "must be ≥ 0 and validation.comms fractions between 0 and 1",
+            );
+        }
+        if !(e.episode_cover_factor >= 0.0 && e.episode_max_s >= e.episode_s) {
+            return bad(
+                "env.episode_cover_factor",
+                "must be ≥ 0, with env.episode_max_s ≥ env.episode_s",
             );
         }
         if !(v.duration_s.is_finite() && v.duration_s > 0.0) {

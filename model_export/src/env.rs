@@ -44,6 +44,9 @@ pub struct EnvConfig {
     pub obs_radius_m: f64,
     /// Fraction of messages delivered.
     pub comms: f64,
+    /// Losses in bursts of this mean length (Gilbert–Elliott), `None` for
+    /// independent losses.
+    pub burst: Option<f64>,
     pub episode_s: f64,
     pub attrition_s: Vec<f64>,
     pub alpha: f64,
@@ -60,6 +63,7 @@ impl Default for EnvConfig {
             speed_mps: 0.52,
             obs_radius_m: 40.0,
             comms: 0.1,
+            burst: None,
             episode_s: 1800.0,
             attrition_s: Vec::new(),
             alpha: 1.0,
@@ -140,8 +144,11 @@ impl<'m> PatrolEnv<'m> {
         let world_cfg = WorldConfig {
             speed_mps: cfg.speed_mps,
             obs_radius_m: cfg.obs_radius_m,
-            loss: LossModel::Bernoulli {
-                delivery: cfg.comms,
+            loss: match cfg.burst {
+                Some(b) => LossModel::bursty(cfg.comms, b),
+                None => LossModel::Bernoulli {
+                    delivery: cfg.comms,
+                },
             },
             attrition_s: cfg.attrition_s.clone(),
             seed,

@@ -65,11 +65,22 @@ enum Command {
         /// JSON file to write.
         #[arg(long, value_name = "FILE")]
         out: PathBuf,
+        /// calibration (the int8 export's: training-distribution graphs) or held-out (Cumberland and a graph the calibration never sees).
+        #[arg(long, default_value = "calibration", value_parser = parse_set)]
+        set: record::Set,
         /// Observations per map.
         #[arg(long, default_value_t = 1000)]
         decisions: usize,
         #[arg(long, default_value_t = 0)]
         seed: u64,
+    },
+    /// Draw a run's learning curve (RUN/learning_curve.png) from its
+    /// progress.csv: for a run stopped before its end, which draws it only
+    /// when it finishes.
+    Curve {
+        /// The run's --out folder.
+        #[arg(long, value_name = "DIR")]
+        run: PathBuf,
     },
     /// Run a checkpoint's actor greedily on a scenario (the flags and
     /// defaults of `hil-sim run`).
@@ -102,9 +113,12 @@ fn main() -> ExitCode {
         Command::Record {
             checkpoint,
             out,
+            set,
             decisions,
             seed,
-        } => run_record(&checkpoint.path, &out, decisions, seed),
+        } => run_record(&checkpoint.path, &out, set, decisions, seed),
+        Command::Curve { run } => model_export::train::read_progress(&run.join("progress.csv"))
+            .and_then(|rows| plot::learning_curve(&rows, &run.join("learning_curve.png"))),
         Command::Eval {
             checkpoint,
             sample,
@@ -236,8 +250,13 @@ fn run_export(a: &ExportArgs) -> Result<(), String> {
     };
     let recordings = match &a.calibration {
         Some(path) => record::load(path).map_err(|e| e.to_string())?,
-        None if a.int8 => record::record(&learner, a.calibration_decisions, a.calibration_seed)
-            .map_err(|e| e.to_string())?,
+        None if a.int8 => record::record(
+            &learner,
+            record::Set::Calibration,
+            a.calibration_decisions,
+            a.calibration_seed,
+        )
+        .map_err(|e| e.to_string())?,
         None => Vec::new(),
     };
     let snapshot = learner.snapshot();
@@ -249,7 +268,7 @@ fn run_export(a: &ExportArgs) -> Result<(), String> {
                 let source = match &a.calibration {
                     Some(path) => format!("file {}", path.display()),
                     None => format!(
-                        "model-export record --decisions {} --seed {}",
+                        "model-export record --set calibration --decisions {} --seed {}",
                         a.calibration_decisions, a.calibration_seed
                     ),
                 };
@@ -275,14 +294,38 @@ fn run_export(a: &ExportArgs) -> Result<(), String> {
     eprintln!("wrote {} ({} bytes)", a.out.display(), onnx.len());
     if !recordings.is_empty() {
         let report = export::parity::check(actor, &onnx, &recordings).map_err(|e| e.to_string())?;
-        eprintln!("{report}");
+        eprintln!("on the calibration observations, {report}");
     }
+    // Agreement on observations that played no part in the export.
+    let held_out = record::record(
+        &learner,
+        record::Set::HeldOut,
+        a.calibration_decisions,
+        a.calibration_seed,
+    )
+    .map_err(|e| e.to_string())?;
+    let report = export::parity::check(actor, &onnx, &held_out).map_err(|e| e.to_string())?;
+    eprintln!("on held-out observations, {report}");
     Ok(())
 }
 
-fn run_record(checkpoint: &Path, out: &Path, decisions: usize, seed: u64) -> Result<(), String> {
+fn parse_set(s: &str) -> Result<record::Set, String> {
+    match s {
+        "calibration" => Ok(record::Set::Calibration),
+        "held-out" => Ok(record::Set::HeldOut),
+        _ => Err(format!("expected calibration or held-out, got {s:?}")),
+    }
+}
+
+fn run_record(
+    checkpoint: &Path,
+    out: &Path,
+    set: record::Set,
+    decisions: usize,
+    seed: u64,
+) -> Result<(), String> {
     let learner = Learner::load(checkpoint).map_err(|e| e.to_string())?;
-    let recordings = record::record(&learner, decisions, seed).map_err(|e| e.to_string())?;
+    let recordings = record::record(&learner, set, decisions, seed).map_err(|e| e.to_string())?;
     record::save(&recordings, out).map_err(|e| e.to_string())?;
     for r in &recordings {
         eprintln!("{}: {} observations", r.map.name(), r.observations.len());

@@ -1109,12 +1109,12 @@ mod tests {
     fn the_lean_preset_is_small_and_the_paper_preset_matches_the_reference() {
         let dev = device();
         let lean = Actor::new(&ActorConfig::lean(), &dev);
-        assert_eq!(parameter_count(&lean), 24_848);
+        assert_eq!(parameter_count(&lean), 25_168);
         let paper = Actor::new(&ActorConfig::paper(), &dev);
         // GNN (with the edge block concatenated, not overwriting channels):
-        // 1 664 + 9 × 33 152 + JK 163 968; scorer 66 048 + 2 × 262 656 + 513;
+        // 2 944 (10 node features) + 9 × 33 152 + JK 163 968; scorer 66 048 + 2 × 262 656 + 513;
         // selector 8 192 + 1 024 + 3 × (262 656 + 1 024); head 7 695.
-        let gnn = 1_664 + 9 * 33_152 + 163_968;
+        let gnn = 2_944 + 9 * 33_152 + 163_968;
         let scorer = 66_048 + 2 * 262_656 + 513;
         let selector = 8_192 + 1_024 + 3 * (262_656 + 1_024) + 7_695;
         assert_eq!(parameter_count(&paper), gnn + scorer + selector);

@@ -30,13 +30,13 @@ use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use firmware_agent::map::{self, LatticeParams, Map, RandomGraphParams};
+use firmware_agent::map::{self, Map};
 use hil_sim::world::derive_seed;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::batch::ObsBatch;
-use crate::config::{GraphKind, TrainConfig};
+use crate::config::TrainConfig;
 use crate::env::{EnvConfig, STATE_DIM};
 use crate::mappo::{Learner, Snapshot};
 use crate::rollout::{self, Episode, Policy};
@@ -180,40 +180,25 @@ pub fn training_graph(cfg: &TrainConfig, index: usize) -> Result<Map, TrainError
 }
 
 /// Graph number `which` of the configured families, drawn with `seed`
-/// (`Mixed` alternates lattices and random graphs by `which`).
+/// (family, node count and spacing as `GraphConfig` says).
 pub fn training_graph_with_seed(
     cfg: &TrainConfig,
     which: usize,
     seed: u64,
 ) -> Result<Map, TrainError> {
     let g = &cfg.graphs;
-    let lattice = || {
-        map::lattice(
-            &LatticeParams {
-                spacing_m: g.spacing_m,
-                ..LatticeParams::default()
-            },
-            seed,
-        )
-    };
-    let random = || {
-        let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        map::random_graph(
-            &RandomGraphParams {
-                nodes: rng.random_range(g.min_nodes..=g.max_nodes),
-                spacing_m: g.spacing_m,
-                ..RandomGraphParams::default()
-            },
-            seed,
-        )
-    };
-    let m = match g.kind {
-        GraphKind::Lattice => lattice(),
-        GraphKind::Random => random(),
-        GraphKind::Mixed if which.is_multiple_of(2) => lattice(),
-        GraphKind::Mixed => random(),
-    };
-    m.map_err(|e| TrainError::Graph(e.to_string()))
+    let mut rng = ChaCha8Rng::seed_from_u64(derive_seed(seed, which as u64));
+    let family = g.families[rng.random_range(0..g.families.len())];
+    let (lo, hi) = (g.min_nodes as f64, g.max_nodes as f64);
+    let nodes = (lo * (hi / lo).powf(rng.random::<f64>())).round() as usize;
+    let nodes = nodes.clamp(g.min_nodes, g.max_nodes);
+    let spacing_m = rng.random_range(g.min_spacing_m..=g.max_spacing_m);
+    map::generate(family, nodes, spacing_m, seed).map_err(|e| {
+        TrainError::Graph(format!(
+            "{} of {nodes} nodes (seed {seed}): {e}",
+            family.name()
+        ))
+    })
 }
 
 /// The seed of training episode number `index`.
@@ -221,26 +206,45 @@ pub fn episode_seed(cfg: &TrainConfig, index: usize) -> u64 {
     derive_seed(cfg.seed, EPISODE_STREAM + index as u64)
 }
 
-/// One training episode's team size and attrition times, drawn from the
-/// configured ranges with the episode's seed.
-fn episode_env(cfg: &TrainConfig, base: &EnvConfig, seed: u64) -> EnvConfig {
+/// One training episode's team size, attrition times, delivery, losses and
+/// radius, drawn from the configured ranges with the episode's seed.
+fn episode_env(cfg: &TrainConfig, base: &EnvConfig, map: &Map, seed: u64) -> EnvConfig {
     let mut rng = ChaCha8Rng::seed_from_u64(derive_seed(seed, 1));
-    let lo = cfg.env.agents;
-    let hi = cfg.env.agents_max.max(lo);
+    let e = &cfg.env;
+    let lo = e.agents;
+    let hi = e.agents_max.max(lo);
     let agents = rng.random_range(lo..=hi);
-    let lost = rng.random_range(0..=cfg.env.attrition_max.min(agents - 1));
-    let mut attrition_s: Vec<f64> = (0..lost)
-        .map(|_| rng.random::<f64>() * base.episode_s)
-        .collect();
+    let lost = rng.random_range(0..=e.attrition_max.min(agents - 1));
+    let comms = match e.comms_min {
+        Some(c) if c < e.comms => rng.random_range(c..=e.comms),
+        _ => e.comms,
+    };
+    let burst =
+        (rng.random::<f64>() < e.burst_chance).then(|| rng.random_range(e.burst_min..=e.burst_max));
+    let obs_radius_m = match e.obs_radius_min_m {
+        Some(r) if r < e.obs_radius_m => rng.random_range(r..=e.obs_radius_m),
+        _ => e.obs_radius_m,
+    };
+    let mean_edge = map.total_edge_length() as f64 / map.edge_count().max(1) as f64;
+    let cover_s = map.node_count() as f64 * mean_edge / (agents as f64 * e.speed_mps);
+    let episode_s = (e.episode_cover_factor * cover_s)
+        .max(base.episode_s)
+        .min(e.episode_max_s);
+    // Attrition at uniformly random times of the episode.
+    let mut attrition_s: Vec<f64> = (0..lost).map(|_| rng.random::<f64>() * episode_s).collect();
     attrition_s.sort_by(f64::total_cmp);
     EnvConfig {
         agents,
         attrition_s,
+        comms,
+        burst,
+        obs_radius_m,
+        episode_s,
         ..base.clone()
     }
 }
 
-/// The evaluation the README quotes: Cumberland, 6 robots, 0.52 m/s, 1800 s,
+/// The evaluation of the learning curve (model card): Cumberland, 6 robots, 0.52 m/s, 1800 s,
 /// radius 40 m, 10 % comms, no attrition, greedy, seed 0. A test map: never
 /// used by training or by the choice of a checkpoint.
 pub fn evaluate_on_cumberland(policy: &mut dyn Policy) -> Result<f64, TrainError> {
@@ -395,7 +399,7 @@ pub fn collect(
             let seed = episode_seed(cfg, first + i);
             Episode {
                 map: m,
-                env: episode_env(cfg, &env, seed),
+                env: episode_env(cfg, &env, m, seed),
                 seed,
                 world: None,
             }
@@ -413,6 +417,13 @@ pub fn collect(
         false,
         true,
     )?)
+}
+
+/// Every row of a run's `progress.csv` (for a learning curve of a run
+/// that was stopped before its end).
+pub fn read_progress(path: &Path) -> Result<Vec<UpdateRow>, String> {
+    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    read_rows(path, text.lines().count().saturating_sub(1))
 }
 
 /// The first `count` rows of a run's `progress.csv` (the updates its

@@ -1,15 +1,16 @@
 //! The validation set: the fixed episodes a training run is scored on to
 //! choose its checkpoint. They are synthetic graphs of the run's training
-//! families, drawn from a seed stream that training never draws from
-//! ([`VALIDATION_STREAM`]), with several fleet sizes; every shipped map is a
-//! test map and never appears here.
+//! families in turn, of sizes spread over the training range, drawn from a
+//! seed stream that training never draws from ([`VALIDATION_STREAM`]), with
+//! several fleet sizes and delivery rates; every shipped map is a test map
+//! and never appears here.
 //!
 //! The score of a policy is the geometric mean, over the episodes, of its
 //! time-averaged idleness divided by the best reference strategy's in the
 //! same episode (same graph, starts, faults and seed): 1 is level with the
-//! best classic strategy, lower is better. The references (`cyclic` and
-//! `sebs`, run as `hil-sim run` runs them) are run once, when the set is
-//! built.
+//! best classic strategy, lower is better. The references (every classic
+//! strategy of [`REFERENCES`], run as `hil-sim run` runs them) are run
+//! once, when the set is built.
 
 use firmware_agent::map::Map;
 use firmware_agent::strategy::StrategyKind;
@@ -20,14 +21,25 @@ use crate::config::TrainConfig;
 use crate::env::EnvConfig;
 use crate::mappo::Snapshot;
 use crate::rollout::{self, Episode};
-use crate::train::{LearnerPolicy, TrainError, training_graph_with_seed};
+use crate::train::{LearnerPolicy, TrainError};
 
 /// The seed stream of validation graphs and episodes: above every stream
 /// training uses (`train::MAX_TRAINING_EPISODES`).
 pub const VALIDATION_STREAM: u64 = 1 << 40;
 
-/// The classic strategies a policy is compared with.
-pub const REFERENCES: [StrategyKind; 2] = [StrategyKind::Cyclic, StrategyKind::Sebs];
+/// The classic strategies a policy is compared with (each with its
+/// reference information model).
+pub const REFERENCES: [StrategyKind; 9] = [
+    StrategyKind::Cyclic,
+    StrategyKind::Sebs,
+    StrategyKind::Gbs,
+    StrategyKind::Cbls,
+    StrategyKind::Dtag,
+    StrategyKind::Dtap,
+    StrategyKind::Ahpa,
+    StrategyKind::Hpcc,
+    StrategyKind::Cr,
+];
 
 /// One validation episode, ready to run.
 pub struct ValidationEpisode {
@@ -48,26 +60,53 @@ pub struct ValidationSet {
     pub threads: usize,
 }
 
+/// Validation graph `g`: the training families in turn, sizes spread
+/// geometrically over the training range, spacing at its middle.
+fn validation_graph(cfg: &TrainConfig, g: usize, seed: u64) -> Result<Map, TrainError> {
+    let t = &cfg.graphs;
+    let family = t.families[g % t.families.len()];
+    let (lo, hi) = (t.min_nodes as f64, t.max_nodes as f64);
+    let share = (g as f64 + 0.5) / cfg.validation.graphs.max(1) as f64;
+    let nodes = (lo * (hi / lo).powf(share)).round() as usize;
+    let spacing = 0.5 * (t.min_spacing_m + t.max_spacing_m);
+    firmware_agent::map::generate(family, nodes, spacing, seed).map_err(|e| {
+        TrainError::Graph(format!(
+            "validation graph {g} ({} of {nodes} nodes): {e}",
+            family.name()
+        ))
+    })
+}
+
 impl ValidationSet {
     /// `cfg.validation.graphs` graphs, each with every fleet size of
-    /// `cfg.validation.agents`; the run's radius, delivery and speed, no
-    /// attrition, `cfg.validation.duration_s` long.
+    /// `cfg.validation.agents` and delivery of `cfg.validation.comms`; the
+    /// run's radius and speed, no attrition, `cfg.validation.duration_s`
+    /// long.
     pub fn new(cfg: &TrainConfig) -> Result<ValidationSet, TrainError> {
         let v = &cfg.validation;
         let mut episodes = Vec::new();
         for g in 0..v.graphs {
             let seed = derive_seed(cfg.seed, VALIDATION_STREAM + g as u64);
-            let map = training_graph_with_seed(cfg, g, seed)?;
-            for &agents in &v.agents {
+            let map = validation_graph(cfg, g, seed)?;
+            let comms = if v.comms.is_empty() {
+                vec![cfg.env.comms]
+            } else {
+                v.comms.clone()
+            };
+            for (&agents, &comms) in v
+                .agents
+                .iter()
+                .flat_map(|a| comms.iter().map(move |c| (a, c)))
+            {
                 let scenario = Scenario {
                     map: map.name().to_string(),
                     agents,
                     duration_s: v.duration_s,
                     speed_mps: cfg.env.speed_mps,
-                    obs_radius_m: cfg.env.obs_radius_m,
-                    comms: cfg.env.comms,
+                    obs_radius_m: v.obs_radius_m,
+                    comms,
                     attrition_s: Vec::new(),
-                    seed: derive_seed(seed, agents as u64),
+                    seed: derive_seed(seed, agents as u64 * 1000 + (comms * 100.0) as u64),
                     start: StartMode::Random,
                     ..Scenario::default()
                 };

@@ -1,10 +1,13 @@
 //! The shipped ONNX actors compute what the trained checkpoint computes.
 //!
 //! Observations are recorded from simulated patrols with the shipped
-//! checkpoint (1,000 on Cumberland in the headline scenario, 1,000 on a
-//! training lattice; seed 0), then run through the onboard runtime
-//! (`firmware_agent::policy`, the padded plan the robot uses) and through
-//! burn.
+//! checkpoint (`model_export::export::record`, seed 0, 1,000 per map): the
+//! calibration set the int8 ranges come from (two training-distribution
+//! graphs) and a held-out set that played no part in the export (Cumberland
+//! in the headline scenario and a random graph from another seed stream),
+//! then run through the onboard runtime (`firmware_agent::policy`, the
+//! padded plan the robot uses) and through burn. Agreement is measured on
+//! the held-out set.
 
 use std::path::Path;
 use std::sync::OnceLock;
@@ -40,10 +43,20 @@ fn actor() -> &'static Actor {
     S.get_or_init(|| learner().snapshot()).actor()
 }
 
-/// The recorded observations, shared by the tests (recording is seeded).
-fn recordings() -> &'static [Recording] {
+/// The calibration observations (recording is seeded).
+fn calibration() -> &'static [Recording] {
     static R: OnceLock<Vec<Recording>> = OnceLock::new();
-    R.get_or_init(|| record::record(learner(), 1000, 0).expect("recording runs"))
+    R.get_or_init(|| {
+        record::record(learner(), record::Set::Calibration, 1000, 0).expect("recording runs")
+    })
+}
+
+/// The held-out observations.
+fn held_out() -> &'static [Recording] {
+    static R: OnceLock<Vec<Recording>> = OnceLock::new();
+    R.get_or_init(|| {
+        record::record(learner(), record::Set::HeldOut, 1000, 0).expect("recording runs")
+    })
 }
 
 fn read(path: &str) -> Vec<u8> {
@@ -51,12 +64,22 @@ fn read(path: &str) -> Vec<u8> {
 }
 
 #[test]
-fn recordings_cover_cumberland_and_a_training_lattice() {
-    let r = recordings();
-    assert_eq!(r.len(), 2);
-    assert_eq!(r[0].map.name(), "cumberland");
-    assert!(r[1].map.name().starts_with("lattice"));
-    for rec in r {
+fn calibration_and_held_out_observations_share_no_map() {
+    let names = |r: &[Recording]| {
+        r.iter()
+            .map(|r| r.map.name().to_string())
+            .collect::<Vec<_>>()
+    };
+    let (c, h) = (names(calibration()), names(held_out()));
+    assert!(
+        c[0].starts_with("office-60-") && c[1].starts_with("lattice-100-"),
+        "{c:?}"
+    );
+    assert!(
+        h[0] == "cumberland" && h[1].starts_with("random-150-"),
+        "{h:?}"
+    );
+    for rec in calibration().iter().chain(held_out()) {
         assert_eq!(rec.observations.len(), 1000);
         assert!(rec.observations.iter().all(|o| o.graphs == 1));
     }
@@ -65,7 +88,7 @@ fn recordings_cover_cumberland_and_a_training_lattice() {
 #[test]
 fn f32_onnx_matches_burn_within_1e4() {
     let onnx = read(F32);
-    for rec in recordings() {
+    for rec in calibration().iter().chain(held_out()) {
         let ours = onnx_probabilities(&onnx, rec).unwrap();
         let theirs = burn_probabilities(actor(), rec);
         assert_eq!(ours.len(), 1000);
@@ -77,9 +100,9 @@ fn f32_onnx_matches_burn_within_1e4() {
 }
 
 #[test]
-fn int8_picks_the_f32_action_on_99_percent() {
+fn int8_picks_the_f32_action_on_99_percent_of_held_out_observations() {
     let (f32, int8) = (read(F32), read(INT8));
-    for rec in recordings() {
+    for rec in held_out() {
         let a = onnx_probabilities(&f32, rec).unwrap();
         let b = onnx_probabilities(&int8, rec).unwrap();
         let agreement = greedy_agreement(&a, &b);
@@ -153,18 +176,18 @@ fn the_shipped_files_are_reproduced_from_the_checkpoint_and_the_ranges() {
 /// `D · 2·γ_K · κ ≈ 1.7e-3` of a bound's magnitude, which is never more
 /// than the width here (every range holds 0). Measured between this
 /// machine's kernels and those forced by `TRACT_X86_KIND` and by an
-/// SSE-only CPU under qemu: below 1e-6 (README, "The onboard policy").
+/// SSE-only CPU under qemu: below 1e-6 (docs/onboard.md).
 const RANGE_TOLERANCE: f32 = 2e-3;
 
 /// Calibrating on this machine gives the committed ranges within
 /// [`RANGE_TOLERANCE`] (the exporter's default calibration: 1,000
-/// observations per map, seed 0, what `recordings()` holds).
+/// observations per map, seed 0, what `calibration()` holds).
 #[test]
 fn the_committed_ranges_are_what_calibration_computes_here() {
     let committed = Calibration::load(&quantise::ranges_path(Path::new(INT8))).unwrap();
     let here = quantise::calibrate(
         actor(),
-        &record::all_observations(recordings()),
+        &record::all_observations(calibration()),
         committed.description.clone(),
     )
     .unwrap();

@@ -6,7 +6,7 @@
 //!
 //! Cyclic, because its motion does not depend on messages, so the
 //! re-visit bound below follows from the tour: six robots evenly spread on
-//! Cumberland's tour pass every node every 119.7 s (the README's reference
+//! Cumberland's tour pass every node every 119.7 s (docs/experiments.md's reference
 //! figure, 717.9 s per lap / 6). A stop (a kill until the restart, a freeze)
 //! widens the gap in front of the stopped robot by its length, and a
 //! restarted robot places itself on the walk again from the node it stands

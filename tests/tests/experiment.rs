@@ -57,13 +57,20 @@ fn table(md: &str, section: &str, heading: &str) -> Vec<BTreeMap<String, String>
         .collect()
 }
 
-/// `mean ± sd` from a cell, bold or not.
-fn cell_value(cell: &str) -> (f64, f64) {
+/// `mean ± sd (n)` from a cell, bold or not: mean, sd and n.
+fn cell_value(cell: &str) -> (f64, f64, usize) {
     let c = cell.trim_matches('*');
-    let (m, s) = c
+    let (m, rest) = c
         .split_once(" ± ")
-        .unwrap_or_else(|| panic!("cell {cell:?} is not mean ± sd"));
-    (m.parse().unwrap(), s.parse().unwrap())
+        .unwrap_or_else(|| panic!("cell {cell:?} is not mean ± sd (n)"));
+    let (s, n) = rest
+        .split_once(" (")
+        .unwrap_or_else(|| panic!("cell {cell:?} does not show n"));
+    (
+        m.parse().unwrap(),
+        s.parse().unwrap(),
+        n.trim_end_matches(')').parse().unwrap(),
+    )
 }
 
 fn mean_sd(v: &[f64]) -> (f64, f64) {
@@ -151,11 +158,12 @@ fn the_quick_paper_suite_reports_what_its_runs_say() {
                 .collect();
             assert_eq!(runs.len(), 1, "{k} in {row:?}");
             let (mean, sd) = mean_sd(&runs.iter().map(|r| r.avg_idleness_s).collect::<Vec<_>>());
-            let (shown, shown_sd) = cell_value(&row[k]);
+            let (shown, shown_sd, n) = cell_value(&row[k]);
             assert!(
                 (shown - mean).abs() <= 0.05 && (shown_sd - sd).abs() <= 0.05,
                 "{k} {row:?}: report {shown} ± {shown_sd}, runs.csv {mean} ± {sd}"
             );
+            assert_eq!(n, runs.len(), "{k} {row:?}: n");
         }
         assert_eq!(row["ideal cyclic"], "47.9");
         assert_eq!(row["lower bound"], "27.3");

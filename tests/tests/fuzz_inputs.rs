@@ -97,7 +97,16 @@ fn model_load_inputs() {
         // A malformed file is an error, and tract is never reached with it:
         // on the robot (`[profile.onboard]`) the guard around tract is the
         // last line, not the first.
-        assert!(checks::model_load(bytes).is_err(), "{name} loads");
+        // Each is refused by the graph check (`policy::check`), not by
+        // the contract in front of it: the files carry the current
+        // observation version (fuzz/README.md, "Regressions").
+        match checks::model_load(bytes) {
+            Ok(_) => panic!("{name} loads"),
+            Err(e) => assert!(
+                e.to_string().contains("not a usable actor graph"),
+                "{name} is refused before the graph check: {e}"
+            ),
+        }
     }
     COUNT_PANICS.set(false);
     assert_eq!(PANICS.get(), 0, "panics inside the loader (caught or not)");

@@ -447,6 +447,96 @@ pub fn office(p: &OfficeParams, seed: u64) -> Result<Map, StructureError> {
     b.finish(format!("office-{n}-{seed}"), positions)
 }
 
+/// A family of generated graphs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Family {
+    /// [`lattice`]: axis and diagonal neighbours of a grid, on a connected
+    /// subset of its points (the paper's training map's kind).
+    Lattice,
+    /// [`random_graph`]: random geometric graphs.
+    Random,
+    /// [`office`]: corridors with long edges, rooms as dead ends, a few loops.
+    Office,
+}
+
+impl Family {
+    pub const ALL: [Family; 3] = [Family::Lattice, Family::Random, Family::Office];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Family::Lattice => "lattice",
+            Family::Random => "random",
+            Family::Office => "office",
+        }
+    }
+
+    /// `"lattice"`, `"random"` or `"office"`.
+    pub fn parse(name: &str) -> Option<Family> {
+        Family::ALL.into_iter().find(|f| f.name() == name)
+    }
+}
+
+/// A graph of `family` with exactly `nodes` nodes and the typical distance
+/// `spacing_m` between neighbours (a lattice's step, a random graph's
+/// spacing, an office corridor's node step); the family's other parameters
+/// are drawn from `seed` within these ranges:
+///
+/// - lattice: a grid of about 4:3 with a fifth more points than nodes and
+///   1.4 edges per node (the paper's training map: 8 × 6, 40 nodes, 56
+///   edges), degree at most 5;
+/// - random: mean degree 2.2–3.4, degree at most 5;
+/// - office: rooms 0.4–0.8 of the spacing deep on 20–60 % of the corridor
+///   nodes, corridors of 4–16 nodes, 0–4 cross-links.
+///
+/// The same arguments give the same graph.
+pub fn generate(
+    family: Family,
+    nodes: usize,
+    spacing_m: f32,
+    seed: u64,
+) -> Result<Map, StructureError> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x6661_6d69_6c79);
+    let m = match family {
+        Family::Lattice => {
+            let cells = (nodes as f64 * 1.2).ceil();
+            let cols = (cells * 4.0 / 3.0).sqrt().ceil() as usize;
+            lattice(
+                &LatticeParams {
+                    cols,
+                    rows: (cells as usize).div_ceil(cols.max(1)),
+                    spacing_m,
+                    nodes,
+                    edges: (nodes as f64 * 1.4).round() as usize,
+                    ..LatticeParams::default()
+                },
+                seed,
+            )
+        }
+        Family::Random => random_graph(
+            &RandomGraphParams {
+                nodes,
+                spacing_m,
+                mean_degree: rng.random_range(2.2..3.4),
+                ..RandomGraphParams::default()
+            },
+            seed,
+        ),
+        Family::Office => office(
+            &OfficeParams {
+                nodes,
+                corridor_step_m: spacing_m,
+                room_m: rng.random_range(0.4..0.8) * spacing_m,
+                room_chance: rng.random_range(0.2..0.6),
+                corridor_nodes: rng.random_range(4..=16),
+                loops: rng.random_range(0..=4),
+            },
+            seed,
+        ),
+    }?;
+    Ok(m.renamed(format!("{}-{nodes}-{seed}", family.name())))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -539,5 +629,31 @@ mod tests {
         let a = office(&OfficeParams::default(), 9).unwrap();
         let b = office(&OfficeParams::default(), 9).unwrap();
         assert_eq!(a.positions(), b.positions());
+    }
+
+    /// Every family, over the sizes training draws: connected, exactly the
+    /// nodes asked for, degree at most 15, edges in metres around the
+    /// spacing, and seeded.
+    #[test]
+    fn every_family_makes_connected_graphs_of_any_size() {
+        for family in Family::ALL {
+            for (k, nodes) in [10usize, 23, 40, 77, 140, 200].into_iter().enumerate() {
+                let spacing = 5.0 + 4.0 * k as f32;
+                let m = generate(family, nodes, spacing, 100 + k as u64).unwrap();
+                assert_eq!(m.node_count(), nodes, "{family:?}");
+                assert!((0..nodes as NodeId).all(|u| m.distance(0, u).is_finite()));
+                assert!((0..nodes as NodeId).all(|u| (1..=MAX_DEGREE).contains(&m.degree(u))));
+                let mean = m.total_edge_length() / m.edge_count() as f32;
+                assert!(
+                    (0.3 * spacing..=3.0 * spacing).contains(&mean),
+                    "{family:?} {nodes}: mean edge {mean} m for spacing {spacing} m"
+                );
+                let again = generate(family, nodes, spacing, 100 + k as u64).unwrap();
+                assert_eq!(m.positions(), again.positions());
+                assert!(m.name().starts_with(family.name()));
+            }
+        }
+        assert_eq!(Family::parse("office"), Some(Family::Office));
+        assert_eq!(Family::parse("maze"), None);
     }
 }

@@ -14,8 +14,10 @@ mod paths;
 mod shipped;
 
 pub use format::{ParseError, ParseErrorKind, parse_graph, to_graph_format};
-pub use generate::{LatticeParams, OfficeParams, RandomGraphParams, lattice, office, random_graph};
-pub use shipped::{LoadError, SHIPPED_MAPS, initial_poses, load, shipped};
+pub use generate::{
+    Family, LatticeParams, OfficeParams, RandomGraphParams, generate, lattice, office, random_graph,
+};
+pub use shipped::{LoadError, SHIPPED_MAPS, SYNTHETIC_MAPS, initial_poses, load, shipped};
 
 use nalgebra::Point2;
 use proto::NodeId;
@@ -113,6 +115,12 @@ impl Map {
             paths,
             resolution_m_per_px: DEFAULT_RESOLUTION_M_PER_PX,
         })
+    }
+
+    /// The same map under another name.
+    pub fn renamed(mut self, name: impl Into<String>) -> Map {
+        self.name = name.into();
+        self
     }
 
     /// The same map with another pixel resolution (metadata only: positions

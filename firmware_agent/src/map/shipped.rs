@@ -18,7 +18,24 @@ pub const SHIPPED_MAPS: &[&str] = &[
     "4nodes",
 ];
 
+/// Large generated maps (`hil-sim generate`, commands in
+/// `maps/PROVENANCE.md`), test maps for the generalisation suite: loaded by
+/// name like the standard maps, listed apart from them.
+pub const SYNTHETIC_MAPS: &[&str] = &["office-120", "random-160", "lattice-200"];
+
 const FILES: &[(&str, &str)] = &[
+    (
+        "office-120",
+        include_str!("../../../maps/synthetic/office-120.graph"),
+    ),
+    (
+        "random-160",
+        include_str!("../../../maps/synthetic/random-160.graph"),
+    ),
+    (
+        "lattice-200",
+        include_str!("../../../maps/synthetic/lattice-200.graph"),
+    ),
     ("cumberland", include_str!("../../../maps/cumberland.graph")),
     ("example", include_str!("../../../maps/example.graph")),
     ("grid", include_str!("../../../maps/grid.graph")),

@@ -3,7 +3,7 @@
 //!
 //! The tables have one row per setting, its parameters in their own columns
 //! (so a reader, or a test, can find a row's runs in `runs.csv`), and one
-//! column per strategy: `mean ± sd` over seeds, the lowest mean in bold.
+//! column per strategy: `mean ± sd (n)` over seeds, the lowest mean in bold.
 
 use std::fmt::Write;
 
@@ -37,9 +37,24 @@ const TABLES: [Table; 2] = [
     },
 ];
 
-/// The text of a table cell: `mean ± sd`.
+/// The text of a table cell: `mean ± sd (n)`, `n` the runs it is over.
 pub fn cell_text(s: &Stats) -> String {
-    format!("{:.1} ± {:.1}", s.mean, s.sd)
+    format!("{:.1} ± {:.1} ({})", s.mean, s.sd, s.n)
+}
+
+/// Each strategy's information model(s) in the runs, `strategy: label`
+/// joined by `; ` in strategy order (a strategy run with several is listed
+/// with each).
+fn information_models(results: &Results) -> String {
+    let pairs: std::collections::BTreeSet<(String, String)> = results
+        .records()
+        .map(|r| (r.strategy.clone(), r.info.clone()))
+        .collect();
+    pairs
+        .iter()
+        .map(|(strategy, info)| format!("{strategy}: {info}"))
+        .collect::<Vec<_>>()
+        .join("; ")
 }
 
 /// The report as markdown.
@@ -82,13 +97,18 @@ pub fn markdown(
     let _ = writeln!(
         md,
         "- World: the exact event-driven simulation (`hil-sim run`); every row of `runs.csv` is one run; \
-         every plot is in `plots/` as PNG and as SVG\n"
+         every plot is in `plots/` as PNG and as SVG"
+    );
+    let _ = writeln!(
+        md,
+        "- Information model (what a robot learns besides its own visits; `runs.csv` column `info`): {}\n",
+        information_models(results)
     );
     let _ = writeln!(
         md,
         "Idleness is the mean over nodes of the time since each node's last visit. *Time-averaged* \
          averages it over the whole run (the MAGEC paper's plotted metric); *at the end* averages the \
-         per-second values over the last {:.0} % of the run. Cells are the mean ± standard deviation \
+         per-second values over the last {:.0} % of the run. Cells are the mean ± standard deviation (and the number of runs) \
          over seeds (n − 1), in seconds; the lowest mean of a row is in bold. *Ideal cyclic* is the \
          steady state of robots spaced evenly on the optimal closed walk, the *lower bound* what no \
          strategy can beat (`hil_sim::bounds`), both for the robots patrolling at the start \

@@ -1,15 +1,23 @@
 //! Observations recorded from simulated patrols: the int8 calibration set
-//! and the parity checks' inputs. Two maps, so that both the deployment
-//! map and the training distribution are covered: Cumberland in the
-//! headline scenario (6 robots, radius 40 m, 10 % of messages, robots lost
-//! at 300 s and 1100 s), and a training lattice with 6 robots. The actor
-//! samples its actions (seeded) so the patrols visit varied states.
+//! and the parity checks' inputs, in two sets that share nothing.
+//!
+//! - [`Set::Calibration`]: what the activation ranges are computed from —
+//!   two graphs of the training distribution (an office floor of 60 nodes
+//!   and a lattice of 100, 6 robots, radius 40 m, 10 % delivered), drawn
+//!   from the calibration seed. No shipped map: they are all test maps.
+//! - [`Set::HeldOut`]: what the int8 file's agreement with f32 is measured
+//!   on — Cumberland in the headline scenario (6 robots, radius 40 m, 10 %
+//!   of messages, robots lost at 300 s and 1100 s) and a random geometric
+//!   graph of 150 nodes, drawn from another seed stream.
+//!
+//! The actor samples its actions (seeded) so the patrols visit varied
+//! states.
 
 use std::path::Path;
 
-use firmware_agent::map::{self, LatticeParams, Map};
+use firmware_agent::map::{self, Family, Map};
 use hil_sim::scenario::Scenario;
-use hil_sim::world::derive_seed;
+use hil_sim::world::{Start, WorldConfig, derive_seed};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -55,42 +63,74 @@ impl Policy for ActorPolicy {
     }
 }
 
-/// Records `per_map` observations on each map (see the module
-/// documentation); the same seed gives the same observations.
-pub fn record(learner: &Learner, per_map: usize, seed: u64) -> Result<Vec<Recording>, ExportError> {
-    let failed = |e: String| ExportError::Calibration(format!("recording: {e}"));
+/// Which observations to record (see the module documentation).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Set {
+    Calibration,
+    HeldOut,
+}
+
+/// Seed streams of the recording maps, apart from every training,
+/// validation and episode stream.
+const CALIBRATION_STREAM: u64 = 0xCA1_0000;
+const HELD_OUT_STREAM: u64 = 0x4E1D_0000;
+
+/// The maps of `set` with their environments and, for a scenario map, its
+/// world and starts.
+type RecordingMap = (Map, EnvConfig, Option<(WorldConfig, Vec<Start>)>);
+
+fn maps_of(set: Set, seed: u64) -> Result<Vec<RecordingMap>, String> {
     let headline = Scenario {
         seed,
         ..Scenario::default()
     };
-    let (cumberland, _, starts) = headline.prepare().map_err(|e| failed(e.to_string()))?;
-    let cumberland_env = EnvConfig {
+    let env = EnvConfig {
         agents: headline.agents,
         speed_mps: headline.speed_mps,
         obs_radius_m: headline.obs_radius_m,
         comms: headline.comms,
         episode_s: headline.duration_s,
-        attrition_s: headline.attrition_s.clone(),
         ..EnvConfig::default()
     };
-    let lattice = map::lattice(&LatticeParams::default(), derive_seed(seed, 77))
-        .map_err(|e| failed(e.to_string()))?;
-    let lattice_env = EnvConfig {
-        agents: headline.agents,
-        ..EnvConfig::default()
+    let generated = |family, nodes, stream: u64| {
+        map::generate(family, nodes, 10.0, derive_seed(seed, stream))
+            .map(|m| (m, env.clone(), None))
+            .map_err(|e| e.to_string())
     };
+    Ok(match set {
+        Set::Calibration => vec![
+            generated(Family::Office, 60, CALIBRATION_STREAM)?,
+            generated(Family::Lattice, 100, CALIBRATION_STREAM + 1)?,
+        ],
+        Set::HeldOut => {
+            let (cumberland, _, starts) = headline.prepare().map_err(|e| e.to_string())?;
+            let cumberland_env = EnvConfig {
+                attrition_s: headline.attrition_s.clone(),
+                ..env.clone()
+            };
+            vec![
+                (
+                    cumberland,
+                    cumberland_env,
+                    Some((headline.world_config(false), starts)),
+                ),
+                generated(Family::Random, 150, HELD_OUT_STREAM)?,
+            ]
+        }
+    })
+}
+
+/// Records `per_map` observations on each map of `set`; the same seed
+/// gives the same observations.
+pub fn record(
+    learner: &Learner,
+    set: Set,
+    per_map: usize,
+    seed: u64,
+) -> Result<Vec<Recording>, ExportError> {
+    let failed = |e: String| ExportError::Calibration(format!("recording: {e}"));
     let mut out = Vec::new();
-    for (k, (map, env, world)) in [
-        (
-            cumberland,
-            cumberland_env,
-            Some((headline.world_config(false), starts)),
-        ),
-        (lattice, lattice_env, None),
-    ]
-    .into_iter()
-    .enumerate()
-    {
+    for (k, (map, env, world)) in maps_of(set, seed).map_err(failed)?.into_iter().enumerate() {
         let mut policy = ActorPolicy {
             snapshot: learner.snapshot(),
             rng: ChaCha8Rng::seed_from_u64(derive_seed(seed, 80 + k as u64)),
