@@ -39,6 +39,8 @@ use crate::belief::{Belief, CLOCK_SKEW_S};
 use crate::loss::ReceiveLoss;
 use crate::map::Map;
 use crate::observation::Location;
+use crate::robot::RobotMode;
+use crate::robot::ros2::Ros2Status;
 use crate::strategy::{Context, MessageContext, Perception, Strategy, WAIT_S};
 
 /// Most frames waiting to be published. One decision queues at most a
@@ -52,8 +54,16 @@ pub const OUTBOX_FRAMES: usize = 32;
 /// for replies (DTAP's bids).
 pub const SETTLE_S: f64 = 0.5;
 
-/// Largest telemetry document.
-const TELEMETRY_MAX_LEN: usize = 512;
+/// Largest telemetry document (with a ROS robot's counters).
+const TELEMETRY_MAX_LEN: usize = 1536;
+
+/// A peer's state message older than this (fleet seconds) no longer places
+/// it in the onboard perception.
+pub const PEER_STATE_MAX_AGE_S: f64 = 5.0;
+
+/// Within this distance of a node, a peer's state counts as a visit it was
+/// seen making (the onboard perception; the SIL's visit radius).
+const SEEN_AT_NODE_M: f32 = 0.6;
 
 /// Where the agent's notion of time comes from.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, serde::Deserialize)]
@@ -99,6 +109,28 @@ pub struct AgentSetup {
     /// This agent's boot count (kept across restarts by the binary): the
     /// envelope's `boot`, so peers accept its sequence numbers starting again.
     pub boot: u32,
+    /// What the robot interface does for the agent (goal frames or a
+    /// [`crate::robot::Robot`] reading [`Agent::robot_target`], confirmed
+    /// arrivals, onboard perception).
+    pub robot: RobotMode,
+}
+
+/// Where the robot is to go: `node` at `to`, coming from `from` (the node
+/// it reached last, whose position is `from_at`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RobotTarget {
+    pub node: NodeId,
+    pub to: Point2<f32>,
+    pub from: Option<Point2<f32>>,
+}
+
+/// A peer's latest state message (the onboard perception's input).
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct PeerState {
+    position: Point2<f32>,
+    from: NodeId,
+    next: NodeId,
+    time_s: f64,
 }
 
 /// One frame to publish on `key`.
@@ -226,6 +258,12 @@ pub struct Agent {
     last_goal: NodeId,
     outbox: heapless::Deque<Outgoing, OUTBOX_FRAMES>,
     counters: Counters,
+    robot: RobotMode,
+    /// The node whose arrival the robot confirmed (with
+    /// [`RobotMode::confirmed_arrival`]).
+    confirmed: Option<NodeId>,
+    peer_states: [Option<PeerState>; MAX_FLEET],
+    robot_status: Option<Ros2Status>,
 }
 
 const STATE: usize = 0;
@@ -329,6 +367,10 @@ impl Agent {
             last_goal: 0,
             outbox: heapless::Deque::new(),
             counters: Counters::default(),
+            robot: setup.robot,
+            confirmed: None,
+            peer_states: [None; MAX_FLEET],
+            robot_status: None,
         })
     }
 
@@ -419,9 +461,23 @@ impl Agent {
         self.counters.msgs_in += 1;
         let now = self.now();
         let known = match &msg.body {
-            // Where a peer is goes to telemetry and tools; the policy
+            // Where a peer is goes to telemetry and tools, and to the
+            // onboard perception of a robot that reports none; the policy
             // places peers from their intents, as in training.
-            Body::State { .. } => true,
+            Body::State {
+                x_m,
+                y_m,
+                from,
+                next,
+            } => {
+                self.peer_states[sender] = Some(PeerState {
+                    position: Point2::new(*x_m, *y_m),
+                    from: *from,
+                    next: *next,
+                    time_s: env.time_s.min(now),
+                });
+                true
+            }
             Body::BeliefDigest {
                 first,
                 last_visit_s,
@@ -461,6 +517,22 @@ impl Agent {
     /// starts; each one may complete an arrival and set off a decision.
     pub fn on_pose_frame(&mut self, frame: &[u8]) -> Option<Notice> {
         let here = self.take_pose(frame)?;
+        self.pose_at(here)
+    }
+
+    /// The robot's pose from a robot interface of the agent's own
+    /// ([`crate::robot::Robot`]: ROS 2), in the map frame, metres.
+    pub fn on_robot_pose(&mut self, x_m: f32, y_m: f32) -> Option<Notice> {
+        if !(x_m.is_finite() && y_m.is_finite()) {
+            return None;
+        }
+        let here = Point2::new(x_m, y_m);
+        self.pose = Some(here);
+        self.pose_seq = self.pose_seq.wrapping_add(1);
+        self.pose_at(here)
+    }
+
+    fn pose_at(&mut self, here: Point2<f32>) -> Option<Notice> {
         if !self.has_time() {
             return None;
         }
@@ -469,9 +541,58 @@ impl Agent {
             return Some(self.start(here, now));
         };
         match nav.target {
-            Some(t) if self.close_to(here, t) => self.arrive(t, now),
+            Some(t) if self.close_to(here, t) && self.arrival_allowed(t) => self.arrive(t, now),
             _ => None,
         }
+    }
+
+    fn arrival_allowed(&self, node: NodeId) -> bool {
+        !self.robot.confirmed_arrival || self.confirmed == Some(node)
+    }
+
+    /// Where the robot is to go now (`None` while it waits, or before the
+    /// patrol started).
+    pub fn robot_target(&self) -> Option<RobotTarget> {
+        let nav = self.nav?;
+        let node = nav.target?;
+        Some(RobotTarget {
+            node,
+            to: self.map.position(node),
+            from: (nav.at != node).then(|| self.map.position(nav.at)),
+        })
+    }
+
+    /// The robot says it reached `node` (Nav2's SUCCEEDED): the arrival
+    /// happens once the pose is within the tolerance too, now or later.
+    pub fn confirm_arrival(&mut self, node: NodeId) -> Option<Notice> {
+        let nav = self.nav?;
+        if nav.target != Some(node) {
+            return None;
+        }
+        self.confirmed = Some(node);
+        let here = self.pose?;
+        if self.close_to(here, node) && self.has_time() {
+            return self.arrive(node, self.now());
+        }
+        None
+    }
+
+    /// The robot gave up on its target (every attempt failed): the strategy
+    /// decides again from the node reached last, as if there again (no
+    /// visit is recorded).
+    pub fn on_goal_given_up(&mut self) -> Option<Notice> {
+        let nav = self.nav?;
+        nav.target?;
+        if !self.has_time() {
+            return None;
+        }
+        let now = self.now();
+        self.decide_at(nav.at, now, false)
+    }
+
+    /// The robot interface's status, for the telemetry.
+    pub fn set_robot_status(&mut self, status: Ros2Status) {
+        self.robot_status = Some(status);
     }
 
     /// Takes the robot's pose from a pose frame without acting on it: a
@@ -665,13 +786,21 @@ impl Agent {
 
     /// The robot is at `node`: record the visit, decide, send.
     fn arrive(&mut self, node: NodeId, now: f64) -> Option<Notice> {
+        self.decide_at(node, now, true)
+    }
+
+    /// Decides at `node`; `visited`: the robot is there (record the visit).
+    fn decide_at(&mut self, node: NodeId, now: f64, visited: bool) -> Option<Notice> {
         let nav = self.nav?;
+        self.confirmed = None;
         let previous = if nav.at != node {
             Some(nav.at)
         } else {
             nav.previous
         };
-        self.belief.record_visit(node, now);
+        if visited {
+            self.belief.record_visit(node, now);
+        }
         if self.fuse_perception {
             let view = self.view();
             let mut seen: heapless::Vec<(NodeId, f64), MAX_SEEN_NODES> = heapless::Vec::new();
@@ -682,12 +811,19 @@ impl Agent {
                 self.belief.record_visit(u, t.min(now + CLOCK_SKEW_S));
             }
         }
+        let now_s = self.now();
         let view = SensedView {
             map: &self.map,
             sensing: &self.sensing,
             me: self.id,
             pose: self.pose,
             radius: self.obs_radius_m,
+            onboard: self.robot.onboard_perception.then_some(Onboard {
+                belief: &self.belief,
+                peers: &self.peer_states[..self.fleet_size],
+                gone: self.gone,
+                now: now_s,
+            }),
         };
         let ctx = Context {
             map: &self.map,
@@ -747,6 +883,10 @@ impl Agent {
     }
 
     fn send_goal(&mut self, node: NodeId, now: f64) {
+        if !self.robot.goal_frames {
+            // The robot interface reads `robot_target` instead.
+            return;
+        }
         let p = self.map.position(node);
         let key = Key::Robot {
             fleet: self.fleet,
@@ -820,6 +960,7 @@ impl Agent {
             belief_age_s: now - self.belief_changed_at,
             peers_alive,
             counters: self.counters,
+            robot: self.robot_status,
         };
         let key = Key::Telemetry {
             fleet: self.fleet,
@@ -947,6 +1088,12 @@ impl Agent {
             me: self.id,
             pose: self.pose,
             radius: self.obs_radius_m,
+            onboard: self.robot.onboard_perception.then_some(Onboard {
+                belief: &self.belief,
+                peers: &self.peer_states[..self.fleet_size],
+                gone: self.gone,
+                now: self.now(),
+            }),
         }
     }
 
@@ -985,16 +1132,47 @@ struct Telemetry {
     peers_alive: heapless::Vec<AgentId, MAX_FLEET>,
     #[serde(flatten)]
     counters: Counters,
+    /// The ROS robot's interface status and fault counters.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    robot: Option<Ros2Status>,
 }
 
 /// The latest sensing as a [`Perception`], cut to the observation radius
-/// around the robot's pose.
+/// around the robot's pose: the robot's report, or (a ROS robot reports
+/// none) what the agent infers onboard.
 struct SensedView<'a> {
     map: &'a Map,
     sensing: &'a Sensing,
     me: AgentId,
     pose: Option<Point2<f32>>,
     radius: f64,
+    onboard: Option<Onboard<'a>>,
+}
+
+/// The onboard perception's inputs: what the agent knows of the nodes
+/// around it (its belief) and of its peers (their latest state messages,
+/// through the same lossy radio as everything else).
+struct Onboard<'a> {
+    belief: &'a Belief,
+    peers: &'a [Option<PeerState>],
+    gone: u32,
+    now: f64,
+}
+
+impl Onboard<'_> {
+    /// Peers whose fresh state places them; `f(id, state)`.
+    fn fresh_peers(&self, me: AgentId, f: &mut dyn FnMut(AgentId, &PeerState)) {
+        for (i, s) in self.peers.iter().enumerate() {
+            let Some(s) = s else { continue };
+            if i == usize::from(me)
+                || self.gone & (1 << i) != 0
+                || self.now - s.time_s > PEER_STATE_MAX_AGE_S
+            {
+                continue;
+            }
+            f(i as AgentId, s);
+        }
+    }
 }
 
 impl SensedView<'_> {
@@ -1009,6 +1187,23 @@ impl SensedView<'_> {
 impl Perception for SensedView<'_> {
     fn visible_nodes(&self, f: &mut dyn FnMut(NodeId, f64)) {
         let n = self.map.node_count();
+        if let Some(o) = &self.onboard {
+            // Every node within the radius, last visited when the belief
+            // says, or when a peer's fresh state stood it on the node.
+            for (u, q) in self.map.positions().iter().enumerate() {
+                if !self.within(*q) {
+                    continue;
+                }
+                let mut t = o.belief.last_visit(u as NodeId);
+                o.fresh_peers(self.me, &mut |_, s| {
+                    if nalgebra::distance(&s.position, q) <= SEEN_AT_NODE_M {
+                        t = t.max(s.time_s);
+                    }
+                });
+                f(u as NodeId, t);
+            }
+            return;
+        }
         for s in &self.sensing.nodes {
             if usize::from(s.node) < n && self.within(self.map.position(s.node)) {
                 f(s.node, s.last_visit_s);
@@ -1018,6 +1213,25 @@ impl Perception for SensedView<'_> {
 
     fn visible_peers(&self, f: &mut dyn FnMut(AgentId, Location)) {
         let n = self.map.node_count();
+        if let Some(o) = &self.onboard {
+            o.fresh_peers(self.me, &mut |id, s| {
+                if usize::from(s.from) >= n || usize::from(s.next) >= n || !self.within(s.position)
+                {
+                    return;
+                }
+                let location = if s.from == s.next {
+                    Location::AtNode(s.from)
+                } else {
+                    Location::OnEdge {
+                        from: s.from,
+                        to: s.next,
+                        position: s.position,
+                    }
+                };
+                f(id, location);
+            });
+            return;
+        }
         for p in &self.sensing.peers {
             let position = Point2::new(p.x_m, p.y_m);
             if p.agent == self.me

@@ -8,9 +8,14 @@
 //!   "map": "cumberland", "strategy": "magec", "model": "magec-lean-int8",
 //!   "origins": [3, 17, 25, 30, 8, 12],
 //!   "link": { "listen": ["tcp/127.0.0.1:7448"], "connect": ["tcp/127.0.0.1:7447"], "lease_ms": 1000 },
-//!   "obs_radius_m": 40.0, "telemetry_hz": 1.0
+//!   "obs_radius_m": 40.0, "telemetry_hz": 1.0,
+//!   "robot": { "interface": "magec" }
 //! }
 //! ```
+//!
+//! `robot` picks the robot interface ([`crate::robot`]): `magec` (this
+//! project's keys, the default) or `ros2` with its settings
+//! (docs/ros2.md).
 //!
 //! Every field but `fleet`, `agent`, `fleet_size`, `fleet_key`, `map` and
 //! `strategy` has a default ([`AgentConfig`] documents each). Unknown fields are refused, so a
@@ -27,6 +32,7 @@ use crate::link::LinkSettings;
 use crate::loss::{LossModel, LossWindow, ReceiveLoss};
 use crate::map::{self, Map};
 use crate::policy::{self, Capacity};
+use crate::robot::RobotSettings;
 use crate::strategy::{self, FleetPlan, StrategyKind};
 
 /// Everything one agent needs to know.
@@ -95,6 +101,14 @@ pub struct AgentConfig {
     /// Receive-side message loss, for tests and the SIL harness only.
     #[serde(default)]
     pub fault_injection: Option<FaultInjection>,
+    /// The robot interface: `{"interface": "magec"}` (the default) or
+    /// `{"interface": "ros2", ...}` (docs/ros2.md).
+    #[serde(default, skip_serializing_if = "is_magec")]
+    pub robot: RobotSettings,
+}
+
+fn is_magec(r: &RobotSettings) -> bool {
+    *r == RobotSettings::Magec
 }
 
 /// What [`AgentConfig::redacted`] puts in place of the key.
@@ -267,6 +281,7 @@ impl AgentConfig {
             crate::loss::validate_windows(&f.windows)
                 .map_err(|e| field("fault_injection.windows", e))?;
         }
+        self.robot.check().map_err(|(f, p)| field(f, p))?;
         Ok(kind)
     }
 
@@ -342,6 +357,7 @@ impl AgentConfig {
             }),
             key,
             boot,
+            robot: self.robot.mode(),
         })
     }
 

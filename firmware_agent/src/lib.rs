@@ -7,7 +7,9 @@
 //!   simulation and the agent share;
 //! - [`observation`]: the learned policy's input contract;
 //! - [`strategy`]: the decision rules, one trait for all;
-//! - [`policy`]: the learned actor (ONNX) run by tract.
+//! - [`policy`]: the learned actor (ONNX) run by tract;
+//! - [`robot`]: the robot base's interface (this project's keys, or ROS 2
+//!   and Nav2 over Zenoh).
 
 pub mod agent;
 pub mod belief;
@@ -19,6 +21,7 @@ pub mod loss;
 pub mod map;
 pub mod observation;
 pub mod policy;
+pub mod robot;
 pub mod strategy;
 pub mod tour;
 

@@ -1,8 +1,9 @@
 //! `firmware-agent`: the patrol agent of one robot.
 //!
-//! It joins its fleet over Zenoh, drives its robot through the robot
-//! topics (pose and sensing in, goal out) and decides at every node with its
-//! strategy. The loop is single-threaded: Zenoh's callbacks copy frames into
+//! It joins its fleet over Zenoh, drives its robot through its robot
+//! interface (`robot.interface`: this project's robot topics, or a ROS 2
+//! robot's Nav2 over a second Zenoh session, [`firmware_agent::robot`]) and
+//! decides at every node with its strategy. The loop is single-threaded: Zenoh's callbacks copy frames into
 //! fixed rings ([`firmware_agent::link`]) and wake it; it hands them to the
 //! [`Agent`], publishes what the agent queued, and sleeps until the next
 //! frame (at most [`IDLE_WAKE`]). SIGTERM or Ctrl-C stops it cleanly: the
@@ -216,6 +217,8 @@ enum RunError {
     Setup(#[from] firmware_agent::agent::SetupError),
     #[error(transparent)]
     Link(#[from] firmware_agent::link::LinkError),
+    #[error(transparent)]
+    Robot(#[from] firmware_agent::robot::RobotError),
     #[error("cannot install the signal handlers: {0}")]
     Signals(std::io::Error),
 }
@@ -233,12 +236,19 @@ fn run(config: &AgentConfig) -> Result<(), RunError> {
         std::thread::current(),
         PEER_RING,
     )?;
+    let mut robot = firmware_agent::robot::open(
+        &config.robot,
+        config.agent,
+        config.goal_tolerance_m,
+        std::thread::current(),
+    )?;
     tracing::info!(
         event = "started",
         agent = config.agent,
         fleet = config.fleet,
         strategy = agent.strategy_name(),
         map = %config.map,
+        robot = robot.interface(),
         locators = ?link.locators(),
     );
     let mut overflow_seen = 0;
@@ -270,6 +280,8 @@ fn run(config: &AgentConfig) -> Result<(), RunError> {
         let overflow = link.stats().ring_overflow;
         agent.note_ring_overflow(overflow - overflow_seen);
         overflow_seen = overflow;
+        log(robot.step(&mut agent, unix_now()));
+        publish_errors += flush(&mut agent, &link);
         log(agent.tick());
         publish_errors += flush(&mut agent, &link);
         std::thread::park_timeout(IDLE_WAKE);
@@ -287,7 +299,9 @@ fn run(config: &AgentConfig) -> Result<(), RunError> {
         rejected_sender = c.rejected_sender,
         publish_errors,
     );
+    let robot_closed = robot.close();
     link.close()?;
+    robot_closed?;
     Ok(())
 }
 
