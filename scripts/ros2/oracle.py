@@ -16,6 +16,10 @@ maintained apart from ROS and from this project), never with the Rust code:
   derivation fails the run.
 - CDR bytes (little-endian, with the 4-byte encapsulation header) of one
   sample of every message the bridge writes or reads.
+- rmw_zenoh entity GIDs (XXH3-128 of the liveliness token, low then high
+  64 bits, little-endian) computed with the `xxhash` package (the C
+  reference implementation), and both attachment forms packed from their
+  description in rmw_zenoh's design document (`struct`), for one sample.
 
 Run by scripts/ros2/fixtures.sh, which installs the pinned rosbags in a
 virtual environment; the output is committed as
@@ -24,7 +28,10 @@ firmware_agent/tests/ros2_wire.rs.
 """
 
 import json
+import struct as binary
 import sys
+
+import xxhash
 
 import numpy as np
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
@@ -358,6 +365,34 @@ out = {
 for label, (typename, fields) in SAMPLES.items():
     value = build((typename, fields))
     out['cdr'][label] = bytes(ts.serialize_cdr(value, mirror(typename))).hex()
+
+# rmw_zenoh docs/design.md's example subscription token, and its GID.
+TOKEN = ('@ros2_lv/2/aac3178e146ba6f1fc6e6a4085e77f21/0/10/MS/%/%/listener/%chatter/'
+         'std_msgs::msg::dds_::String_/'
+         'RIHS01_df668c740482bbd48fb39d76a70dfd4bd59db1288021743503259e948f6b1a18/::,10:,:,:,,')
+h = xxhash.xxh3_128_intdigest(TOKEN.encode())
+gid = binary.pack('<QQ', h & (2**64 - 1), h >> 64)
+out['gid'] = {'token': TOKEN, 'gid': gid.hex()}
+# The attachment: i64 LE sequence number, i64 LE timestamp, the GID as a
+# zenoh-ext sequence (LEB128 length 16, then 16 bytes); the older form
+# puts a zenoh-ext string (LEB128 length, UTF-8) before each value.
+SEQ, TS = 42, 1_700_000_000_123_456_789
+
+
+def zstr(text):
+    return bytes([len(text)]) + text.encode()
+
+
+out['attachment'] = {
+    'sequence_number': SEQ,
+    'source_timestamp_ns': TS,
+    'gid': gid.hex(),
+    'compact': (binary.pack('<qq', SEQ, TS) + bytes([16]) + gid).hex(),
+    'key_value': (zstr('sequence_number') + binary.pack('<q', SEQ)
+                  + zstr('source_timestamp') + binary.pack('<q', TS)
+                  + zstr('source_gid') + bytes([16]) + gid).hex(),
+}
+out['xxhash'] = version('xxhash')
 
 json.dump(out, sys.stdout, indent=2, sort_keys=True)
 print()

@@ -422,3 +422,139 @@ impl NavClient {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    const LIMITS: NavLimits = NavLimits {
+        max_attempts: 3,
+        service_timeout_s: 5.0,
+        result_grace_s: 4.0,
+        retry_delay_s: 1.0,
+        tolerance_m: 0.5,
+    };
+    const T: Target = Target {
+        node: 7,
+        x: 10.0,
+        y: 0.0,
+        yaw: 0.0,
+    };
+
+    fn client() -> NavClient {
+        NavClient::new(LIMITS, ChaCha8Rng::seed_from_u64(1))
+    }
+
+    type Out = heapless::Vec<Command, MAX_COMMANDS>;
+
+    fn step(c: &mut NavClient, t: Option<Target>, x: f64, now: f64) -> (Option<Outcome>, Out) {
+        let mut out = Out::new();
+        let o = c.step(t, Some(Point2::new(x, 0.0)), now, now, &mut out);
+        (o, out)
+    }
+
+    fn sent(out: &Out) -> (Uuid, u32) {
+        match out.first() {
+            Some(Command::SendGoal { goal_id, query, .. }) => (*goal_id, *query),
+            other => panic!("{other:?}"),
+        }
+    }
+
+    #[test]
+    fn a_goal_is_sent_accepted_and_reached_on_succeeded_and_pose() {
+        let mut c = client();
+        let (_, out) = step(&mut c, Some(T), 0.0, 0.0);
+        let (id, q) = sent(&out);
+        assert_eq!(id[6] >> 4, 4, "a version-4 UUID");
+        c.on_event(Event::SendGoalReply { query: q, accepted: true }, 0.1, 0.1);
+        let (_, out) = step(&mut c, Some(T), 1.0, 0.2);
+        let Some(Command::GetResult { goal_id, query }) = out.first().copied() else {
+            panic!("{out:?}")
+        };
+        assert_eq!(goal_id, id);
+        // Near but no result yet: no arrival.
+        assert_eq!(step(&mut c, Some(T), 10.0, 1.0).0, None);
+        c.on_event(Event::ResultReply { query, status: status::SUCCEEDED }, 2.0, 2.0);
+        assert_eq!(step(&mut c, Some(T), 10.0, 2.0).0, Some(Outcome::Reached(7)));
+        // The agent moved on: nothing to cancel, a new goal goes out.
+        let next = Target { node: 8, ..T };
+        let (_, out) = step(&mut c, Some(next), 10.0, 2.1);
+        assert!(matches!(out.first(), Some(Command::SendGoal { target, .. }) if target.node == 8));
+        assert_eq!(c.counters().goals_canceled, 0);
+        assert_eq!(c.counters().goals_succeeded, 1);
+    }
+
+    #[test]
+    fn rejected_goals_are_retried_then_given_up() {
+        let mut c = client();
+        let mut now = 0.0;
+        for attempt in 1..=3 {
+            let (o, out) = step(&mut c, Some(T), 0.0, now);
+            assert_eq!(o, None);
+            let (_, q) = sent(&out);
+            assert_eq!(c.current(), Some((7, attempt)));
+            c.on_event(Event::SendGoalReply { query: q, accepted: false }, now, now);
+            // Nothing during the retry delay.
+            let (_, out) = step(&mut c, Some(T), 0.0, now + 0.5);
+            if attempt < 3 {
+                assert!(out.is_empty(), "{out:?}");
+            }
+            now += 1.5;
+        }
+        assert_eq!(c.counters().goals_rejected, 3);
+        assert_eq!(c.counters().goals_given_up, 1);
+    }
+
+    #[test]
+    fn a_changed_target_cancels_the_running_goal() {
+        let mut c = client();
+        let (_, out) = step(&mut c, Some(T), 0.0, 0.0);
+        let (id, q) = sent(&out);
+        c.on_event(Event::SendGoalReply { query: q, accepted: true }, 0.1, 0.1);
+        let (_, _) = step(&mut c, Some(T), 1.0, 0.2);
+        let (_, out) = step(&mut c, Some(Target { node: 9, ..T }), 1.0, 0.3);
+        assert_eq!(out.first(), Some(&Command::Cancel { goal_id: id }));
+        assert!(matches!(out.get(1), Some(Command::SendGoal { target, .. }) if target.node == 9));
+        assert_eq!(c.counters().goals_canceled, 1);
+    }
+
+    #[test]
+    fn a_late_result_is_taken_from_the_pose_and_counted() {
+        let mut c = client();
+        let (_, out) = step(&mut c, Some(T), 0.0, 0.0);
+        let (_, q) = sent(&out);
+        c.on_event(Event::SendGoalReply { query: q, accepted: true }, 0.0, 0.0);
+        assert_eq!(step(&mut c, Some(T), 10.0, 1.0).0, None);
+        assert_eq!(step(&mut c, Some(T), 10.0, 4.0).0, None);
+        assert_eq!(step(&mut c, Some(T), 10.0, 5.5).0, Some(Outcome::Reached(7)));
+        assert_eq!(c.counters().results_late, 1);
+    }
+
+    #[test]
+    fn silence_and_a_lost_server_are_retried() {
+        let mut c = client();
+        let (_, out) = step(&mut c, Some(T), 0.0, 0.0);
+        let (_, q) = sent(&out);
+        // No queryable matched: the query ends without a reply.
+        c.on_event(Event::QueryDone { query: q, replied: false }, 0.1, 0.1);
+        assert_eq!(c.counters().no_response, 1);
+        let (_, out) = step(&mut c, Some(T), 0.0, 1.2);
+        let (_, q) = sent(&out);
+        // A reply that never comes: the timeout.
+        assert_eq!(step(&mut c, Some(T), 0.0, 6.5).0, None);
+        assert_eq!(c.counters().no_response, 2);
+        let (_, out) = step(&mut c, Some(T), 0.0, 7.5);
+        let (_, q3) = sent(&out);
+        assert_ne!(q, q3);
+        c.on_event(Event::SendGoalReply { query: q3, accepted: true }, 7.6, 7.6);
+        // The server vanishes: wait for it, then send again.
+        c.on_event(Event::Server { up: false }, 8.0, 8.0);
+        assert_eq!(c.counters().server_lost, 1);
+        let (_, out) = step(&mut c, Some(T), 0.0, 20.0);
+        assert!(out.iter().all(|c| !matches!(c, Command::SendGoal { .. })), "{out:?}");
+        c.on_event(Event::Server { up: true }, 21.0, 21.0);
+        let (_, out) = step(&mut c, Some(T), 0.0, 21.0);
+        assert!(out.iter().any(|c| matches!(c, Command::SendGoal { .. })), "{out:?}");
+    }
+}
