@@ -93,6 +93,29 @@ struct SilArgs {
     /// With --faults campaign: print the campaign's plan (JSON with --json) and exit without running.
     #[arg(long)]
     plan_only: bool,
+    /// The robots' interface: `magec` (this project's robot keys) or `ros2` (each robot a ROS 2 robot with Nav2 behind its own Zenoh router on loopback, driven through navigate_to_pose and TF; docs/ros2.md).
+    #[arg(long, value_enum, default_value_t = RobotInterface::Magec)]
+    robot_interface: RobotInterface,
+    /// With --robot-interface ros2: the wire dialect, `rmw_zenoh` (ROS 2 on rmw_zenoh_cpp) or `ros2dds` (a DDS robot behind zenoh-bridge-ros2dds).
+    #[arg(long, value_enum, default_value_t = RosDialect::RmwZenoh)]
+    ros_dialect: RosDialect,
+    /// With --robot-interface ros2: a fault of the simulated Nav2, KIND@FROM:FOR[:ROBOT] in simulated seconds (repeatable); KIND is reject, abort, slow-result, no-attachment, wrong-hash or router-down; without ROBOT, every robot.
+    #[arg(long, value_name = "FAULT")]
+    nav2_fault: Vec<sil::nav2::Nav2Fault>,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum RobotInterface {
+    Magec,
+    Ros2,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum RosDialect {
+    #[value(name = "rmw_zenoh")]
+    RmwZenoh,
+    #[value(name = "ros2dds")]
+    Ros2dds,
 }
 
 #[derive(clap::Args)]
@@ -223,6 +246,21 @@ fn sil(a: SilArgs) -> Result<(), String> {
     cfg.base_port = a.base_port;
     cfg.lease_ms = a.lease_ms;
     cfg.freezes = a.freeze;
+    match a.robot_interface {
+        RobotInterface::Ros2 => {
+            cfg.ros2 = Some(sil::nav2::Ros2Plan {
+                dialect: match a.ros_dialect {
+                    RosDialect::RmwZenoh => firmware_agent::robot::ros2::wire::Dialect::RmwZenoh,
+                    RosDialect::Ros2dds => firmware_agent::robot::ros2::wire::Dialect::Ros2dds,
+                },
+                faults: a.nav2_fault,
+            })
+        }
+        RobotInterface::Magec if !a.nav2_fault.is_empty() => {
+            return Err("--nav2-fault needs --robot-interface ros2".into());
+        }
+        RobotInterface::Magec => {}
+    }
     if a.faults == Faults::Campaign {
         cfg.campaign = Some(CampaignPlan::generate(
             scenario.seed,
@@ -255,6 +293,7 @@ fn sil(a: SilArgs) -> Result<(), String> {
         "speedup_achieved",
         "crashes",
         "campaign",
+        "ros2",
     ] {
         flat[key] = extras[key].clone();
     }

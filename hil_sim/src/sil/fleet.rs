@@ -245,6 +245,9 @@ pub struct AgentLog {
     pub stopped_cleanly: bool,
     /// Its counters as the `stopping` line gives them (a clean stop only).
     pub final_counters: Option<FinalCounters>,
+    /// The robot-interface fault conditions it logged (`robot_fault`
+    /// lines), each name once, in order of first appearance.
+    pub robot_faults: Vec<String>,
 }
 
 /// An agent's counters at a clean stop.
@@ -293,6 +296,13 @@ pub fn read_agent_log(path: &Path, observer: AgentId) -> std::io::Result<AgentLo
                 });
             }
             Some("started") => log.started = true,
+            Some("robot_fault") => {
+                if let Some(c) = v["condition"].as_str()
+                    && !log.robot_faults.iter().any(|f| f == c)
+                {
+                    log.robot_faults.push(c.to_owned());
+                }
+            }
             Some("stopping") => {
                 log.stopped_cleanly = true;
                 let n = |k: &str| v[k].as_u64();

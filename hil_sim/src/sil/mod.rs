@@ -21,12 +21,20 @@
 //! recovery. Every frame on the fleet's keys is recorded ([`record`]) for
 //! `hil-sim replay` ([`replay`]).
 //!
+//! With a ROS 2 robot interface ([`SilConfig::ros2`], `hil-sim sil
+//! --robot-interface ros2`), each robot is a ROS 2 robot instead: the
+//! agents drive it through its Nav2 over a second Zenoh session to the
+//! robot's own router ([`nav2`]: a router per robot on loopback playing
+//! Nav2, TF and odometry), the harness publishes no pose or sensing frames,
+//! and the robots drive to the goals Nav2 accepted.
+//!
 //! Every frame is authenticated with a fleet key made afresh for each run
 //! ([`fresh_fleet_key`]); it is written to `fleet.key` in the run directory
 //! (owner-only) for replays, and left out of the run log's configurations.
 
 pub mod campaign;
 pub mod fleet;
+pub mod nav2;
 pub mod record;
 pub mod replay;
 
@@ -39,6 +47,8 @@ use firmware_agent::agent::ClockSource;
 use firmware_agent::config::{AgentConfig, FaultInjection, FleetKeyHex};
 use firmware_agent::link::{LinkSettings, zenoh_config};
 use firmware_agent::map::Map;
+use firmware_agent::robot::RobotSettings;
+use firmware_agent::robot::ros2::Ros2Settings;
 use nalgebra::Point2;
 use proto::keys::{Key, RobotTopic, Wildcard};
 use proto::{
@@ -97,6 +107,9 @@ pub struct SilConfig {
     pub campaign: Option<CampaignPlan>,
     /// How long an agent may take to come up (load its model, join).
     pub startup_timeout: Duration,
+    /// Robots on ROS 2 / Nav2 ([`nav2`]) instead of this project's robot
+    /// keys, with the Nav2 faults to inject.
+    pub ros2: Option<nav2::Ros2Plan>,
 }
 
 impl SilConfig {
@@ -119,6 +132,7 @@ impl SilConfig {
             freezes: Vec::new(),
             campaign: None,
             startup_timeout: Duration::from_secs(60),
+            ros2: None,
         }
     }
 }
@@ -182,6 +196,8 @@ pub struct AgentReport {
     /// Errors Zenoh logged about its transports (after a freeze, around a
     /// peer's restart), of every process of this agent.
     pub transport_errors: Vec<String>,
+    /// The robot-interface fault conditions it logged (ROS 2 robots).
+    pub robot_faults: Vec<String>,
     /// Times it was restarted after a kill (a fault campaign's), and what
     /// became of its earlier processes.
     pub restarts: usize,
@@ -244,6 +260,31 @@ pub struct SilOutput {
     pub crashes: usize,
     /// The fault campaign's faults and recovery measures, if one ran.
     pub campaign: Option<CampaignReport>,
+    /// The ROS 2 side, if the robots spoke ROS 2.
+    pub ros2: Option<Ros2Report>,
+}
+
+/// What the simulated Nav2 stacks did.
+#[derive(Clone, Debug, Serialize)]
+pub struct Ros2Report {
+    pub dialect: &'static str,
+    pub faults: Vec<nav2::Nav2Fault>,
+    pub robots: Vec<Nav2RobotReport>,
+}
+
+/// One robot's Nav2 and the faults it went through.
+#[derive(Clone, Debug, Serialize)]
+pub struct Nav2RobotReport {
+    pub id: AgentId,
+    #[serde(flatten)]
+    pub counters: nav2::Nav2Counters,
+    /// (fault, from, until) in fleet seconds.
+    pub injected: Vec<(nav2::Nav2FaultKind, f64, Option<f64>)>,
+}
+
+/// Robot `i`'s router port: past every agent's.
+pub fn router_port(base_port: u16, i: usize) -> u16 {
+    base_port + 1 + MAX_FLEET as u16 + i as u16
 }
 
 /// Frames the harness saw.
@@ -516,6 +557,18 @@ pub fn run(cfg: &SilConfig) -> Result<SilOutput, SilError> {
         });
     };
 
+    // The robots' routers and Nav2 stacks, before their agents.
+    let mut nav2s: Vec<nav2::Nav2Sim> = Vec::new();
+    if let Some(plan) = &cfg.ros2 {
+        for i in 0..n {
+            nav2s.push(
+                nav2::Nav2Sim::start(i as AgentId, router_port(cfg.base_port, i), plan)
+                    .map_err(SilError::Zenoh)?,
+            );
+        }
+    }
+    let mut ros_targets: Vec<Option<Point2<f32>>> = vec![None; n];
+
     // Start the agents one at a time, each once the previous ones listen.
     let mut procs: Vec<AgentProcess> = Vec::with_capacity(n);
     let config_path = |i: usize| cfg.out_dir.join(format!("agent-{i}.json"));
@@ -683,7 +736,12 @@ pub fn run(cfg: &SilConfig) -> Result<SilOutput, SilError> {
             let goals = shared.goals.lock().map(|g| g.clone()).unwrap_or_default();
             for (i, r) in robots.iter_mut().enumerate() {
                 if r.alive {
-                    r.body.step(goals[i].map(|g| g.1), &limits, dt);
+                    let goal = if nav2s.is_empty() {
+                        goals[i].map(|g| g.1)
+                    } else {
+                        ros_targets[i]
+                    };
+                    r.body.step(goal, &limits, dt);
                 }
             }
         }
@@ -803,7 +861,24 @@ pub fn run(cfg: &SilConfig) -> Result<SilOutput, SilError> {
             t,
             &mut buf,
         );
-        if k % pose_every == 0 {
+        // ROS 2 robots: Nav2 and TF instead of pose and sensing frames.
+        if !nav2s.is_empty() {
+            for (i, r) in robots.iter().enumerate() {
+                if !r.alive {
+                    ros_targets[i] = None;
+                    continue;
+                }
+                let measured = r.body.measured(&cfg.noise, &mut noise_rng);
+                let body = &r.body;
+                ros_targets[i] = nav2s[i].step(
+                    t,
+                    |g| body.reached(g, &limits),
+                    measured,
+                    k % pose_every == 0,
+                );
+            }
+        }
+        if k % pose_every == 0 && nav2s.is_empty() {
             for (i, r) in robots.iter().enumerate().filter(|(_, r)| r.alive) {
                 let (p, heading) = r.body.measured(&cfg.noise, &mut noise_rng);
                 let key = Key::Robot {
@@ -819,7 +894,7 @@ pub fn run(cfg: &SilConfig) -> Result<SilOutput, SilError> {
                 publish(key, body, i as AgentId, seq, t, &mut buf);
             }
         }
-        if k % sense_every == 0 {
+        if k % sense_every == 0 && nav2s.is_empty() {
             let goals = shared.goals.lock().map(|g| g.clone()).unwrap_or_default();
             for i in (0..n).filter(|&i| robots[i].alive) {
                 let body = sensing(&map, &robots, &goals, &truth, i, sc.obs_radius_m);
@@ -847,6 +922,22 @@ pub fn run(cfg: &SilConfig) -> Result<SilOutput, SilError> {
     std::thread::sleep(Duration::from_millis(100));
     for p in procs.iter_mut() {
         p.stop(Duration::from_secs(5));
+    }
+    let ros2 = cfg.ros2.as_ref().map(|plan| Ros2Report {
+        dialect: plan.dialect.name(),
+        faults: plan.faults.clone(),
+        robots: nav2s
+            .iter()
+            .enumerate()
+            .map(|(i, s)| Nav2RobotReport {
+                id: i as AgentId,
+                counters: s.counters(),
+                injected: s.injected.clone(),
+            })
+            .collect(),
+    });
+    for s in nav2s {
+        s.close();
     }
     drop(_all);
     drop(_alive);
@@ -918,6 +1009,7 @@ pub fn run(cfg: &SilConfig) -> Result<SilOutput, SilError> {
             // A killed agent's last document was set aside at the kill.
             telemetry: telemetry[i].clone().or_else(|| down_telemetry[i].clone()),
             peers_lost,
+            robot_faults: log.robot_faults,
             log_errors: log.errors,
             transport_errors,
             restarts: retired[i].len(),
@@ -934,7 +1026,11 @@ pub fn run(cfg: &SilConfig) -> Result<SilOutput, SilError> {
         })
         .sum();
     let latency = latency(&shared);
-    let frames = shared.counts.lock().map(|c| *c).unwrap_or_default();
+    let mut frames = shared.counts.lock().map(|c| *c).unwrap_or_default();
+    if let Some(r) = &ros2 {
+        // Goals went to Nav2, not on the fleet's keys: count what it accepted.
+        frames.goals = r.robots.iter().map(|r| r.counters.goals_accepted).sum();
+    }
 
     let sum = |key: &str| -> u64 {
         let docs = reports.iter().flat_map(|r| {
@@ -1008,6 +1104,7 @@ pub fn run(cfg: &SilConfig) -> Result<SilOutput, SilError> {
         speedup_achieved: motion_s / loop_wall.max(1e-9),
         crashes,
         campaign,
+        ros2,
     })
 }
 
@@ -1141,6 +1238,15 @@ fn agent_configs(cfg: &SilConfig, origins: &[NodeId]) -> Vec<AgentConfig> {
                     seed: derive_seed(sc.seed, 300),
                     windows: windows.clone(),
                 }),
+                robot: match &cfg.ros2 {
+                    None => RobotSettings::Magec,
+                    Some(plan) => RobotSettings::Ros2(Ros2Settings {
+                        namespace: nav2::namespace(i as AgentId),
+                        router: format!("tcp/127.0.0.1:{}", router_port(cfg.base_port, i)),
+                        dialect: plan.dialect,
+                        ..Ros2Settings::default()
+                    }),
+                },
             }
         })
         .collect()
