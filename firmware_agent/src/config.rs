@@ -108,7 +108,7 @@ pub struct AgentConfig {
 }
 
 fn is_magec(r: &RobotSettings) -> bool {
-    *r == RobotSettings::Magec
+    *r == RobotSettings::Magec {}
 }
 
 /// What [`AgentConfig::redacted`] puts in place of the key.

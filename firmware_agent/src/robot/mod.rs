@@ -28,19 +28,26 @@ use crate::agent::{Agent, Notice};
 
 /// `robot` in the agent's configuration: `{"interface": "magec"}` (the
 /// default) or `{"interface": "ros2", ...}` with [`ros2::Ros2Settings`].
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "interface", rename_all = "snake_case", deny_unknown_fields)]
 pub enum RobotSettings {
-    #[default]
-    Magec,
+    /// This project's keys. A struct variant (not a unit one) so that
+    /// serde refuses unknown fields next to `"interface": "magec"`.
+    Magec {},
     Ros2(ros2::Ros2Settings),
+}
+
+impl Default for RobotSettings {
+    fn default() -> RobotSettings {
+        RobotSettings::Magec {}
+    }
 }
 
 impl RobotSettings {
     /// `magec` or `ros2`.
     pub fn interface(&self) -> &'static str {
         match self {
-            RobotSettings::Magec => "magec",
+            RobotSettings::Magec {} => "magec",
             RobotSettings::Ros2(_) => "ros2",
         }
     }
@@ -48,7 +55,7 @@ impl RobotSettings {
     /// Checks every field; the error names it (`robot.namespace`, ...).
     pub fn check(&self) -> Result<(), (&'static str, String)> {
         match self {
-            RobotSettings::Magec => Ok(()),
+            RobotSettings::Magec {} => Ok(()),
             RobotSettings::Ros2(s) => s.check(),
         }
     }
@@ -56,7 +63,7 @@ impl RobotSettings {
     /// How the agent treats a robot on this interface.
     pub fn mode(&self) -> RobotMode {
         match self {
-            RobotSettings::Magec => RobotMode::MAGEC,
+            RobotSettings::Magec {} => RobotMode::MAGEC,
             RobotSettings::Ros2(_) => RobotMode::ROS2,
         }
     }
@@ -125,7 +132,7 @@ pub fn open(
     owner: std::thread::Thread,
 ) -> Result<Box<dyn Robot>, RobotError> {
     match settings {
-        RobotSettings::Magec => Ok(Box::new(magec::MagecRobot)),
+        RobotSettings::Magec {} => Ok(Box::new(magec::MagecRobot)),
         RobotSettings::Ros2(s) => Ok(Box::new(ros2::Ros2Robot::open(
             s,
             agent,

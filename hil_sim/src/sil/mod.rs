@@ -280,6 +280,8 @@ pub struct Nav2RobotReport {
     pub counters: nav2::Nav2Counters,
     /// (fault, from, until) in fleet seconds.
     pub injected: Vec<(nav2::Nav2FaultKind, f64, Option<f64>)>,
+    /// When a goal last succeeded, fleet seconds.
+    pub last_success_s: Option<f64>,
 }
 
 /// Robot `i`'s router port: past every agent's.
@@ -933,6 +935,7 @@ pub fn run(cfg: &SilConfig) -> Result<SilOutput, SilError> {
                 id: i as AgentId,
                 counters: s.counters(),
                 injected: s.injected.clone(),
+                last_success_s: s.last_success_s(),
             })
             .collect(),
     });
@@ -1239,7 +1242,7 @@ fn agent_configs(cfg: &SilConfig, origins: &[NodeId]) -> Vec<AgentConfig> {
                     windows: windows.clone(),
                 }),
                 robot: match &cfg.ros2 {
-                    None => RobotSettings::Magec,
+                    None => RobotSettings::Magec {},
                     Some(plan) => RobotSettings::Ros2(Ros2Settings {
                         namespace: nav2::namespace(i as AgentId),
                         router: format!("tcp/127.0.0.1:{}", router_port(cfg.base_port, i)),

@@ -216,6 +216,8 @@ struct ServerState {
     counters: Nav2Counters,
     status_changed: bool,
     seq: i64,
+    /// When a goal last succeeded (fleet seconds).
+    last_success_s: Option<f64>,
 }
 
 impl ServerState {
@@ -232,7 +234,10 @@ impl ServerState {
         g.status = s;
         let id = g.id;
         match s {
-            status::SUCCEEDED => self.counters.goals_succeeded += 1,
+            status::SUCCEEDED => {
+                self.counters.goals_succeeded += 1;
+                self.last_success_s = Some(self.now_s);
+            }
             status::ABORTED => self.counters.goals_aborted += 1,
             status::CANCELED => self.counters.goals_canceled += 1,
             _ => {}
@@ -455,6 +460,7 @@ impl Nav2Sim {
             counters: Nav2Counters::default(),
             status_changed: true,
             seq: 0,
+            last_success_s: None,
         }));
         let mut sim = Nav2Sim {
             robot,
@@ -872,6 +878,11 @@ impl Nav2Sim {
 
     pub fn counters(&self) -> Nav2Counters {
         self.state.lock().map(|s| s.counters).unwrap_or_default()
+    }
+
+    /// When a goal last succeeded (fleet seconds).
+    pub fn last_success_s(&self) -> Option<f64> {
+        self.state.lock().ok().and_then(|s| s.last_success_s)
     }
 
     /// Closes the router.

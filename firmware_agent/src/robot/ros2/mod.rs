@@ -274,7 +274,10 @@ impl Ros2Settings {
                 return bad(field, format!("{frame:?} is not a TF frame id"));
             }
         }
-        if self.frames.map == self.frames.odom || self.frames.odom == self.frames.base {
+        if self.frames.map == self.frames.odom
+            || self.frames.odom == self.frames.base
+            || self.frames.map == self.frames.base
+        {
             return bad("robot.frames", "map, odom and base frames must differ".to_owned());
         }
         if self.goal_retries > 100 {
