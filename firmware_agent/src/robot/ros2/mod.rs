@@ -22,7 +22,8 @@
 //!
 //! Every condition is counted in [`Ros2Status`] (the agent's telemetry,
 //! `robot` object) and logged when its count rises (`event =
-//! "robot_fault"`, `condition` = the counter's name); none stops the agent.
+//! "robot_fault"`, `condition` = the counter's name, at most once a second
+//! per condition); none stops the agent.
 
 pub mod cdr;
 pub mod msgs;
@@ -579,10 +580,14 @@ pub struct Ros2Robot {
     token_keys: Vec<String>,
     session: Option<zenoh::Session>,
     status: Ros2Status,
-    /// The counters as last logged.
+    /// The counters as last logged, and when (wall seconds).
     logged: [u64; 23],
+    logged_at: [f64; 23],
     pose_was_fresh: bool,
 }
+
+/// Least wall seconds between two `robot_fault` lines of one condition.
+const LOG_EVERY_S: f64 = 1.0;
 
 fn zerr(what: &str, key: &str) -> impl FnOnce(zenoh::Error) -> RobotError {
     let what = format!("{what} {key}");
@@ -812,6 +817,7 @@ impl Ros2Robot {
                 ..Ros2Status::default()
             },
             logged: [0; 23],
+            logged_at: [f64::NEG_INFINITY; 23],
             pose_was_fresh: false,
         })
     }
@@ -999,7 +1005,7 @@ impl Ros2Robot {
         }
     }
 
-    fn update_status(&mut self, source: PoseSource) {
+    fn update_status(&mut self, source: PoseSource, wall: f64) {
         let sh = &self.shared;
         let l = &mut self.status.link;
         l.missing_attachment = sh.missing_attachment.load(Ordering::Relaxed);
@@ -1017,10 +1023,18 @@ impl Ros2Robot {
         self.status.goal_attempt = attempt;
         let named = self.status.named();
         for (i, (name, value)) in named.iter().enumerate() {
-            if *value > self.logged[i] && Ros2Status::is_fault(name) {
-                tracing::warn!(event = "robot_fault", condition = *name, count = *value);
+            if !Ros2Status::is_fault(name) {
+                continue;
             }
-            self.logged[i] = *value;
+            // At most one line per condition and LOG_EVERY_S: a fault on a
+            // 50 Hz topic must not flood the log; `new` is the rise since
+            // the last line.
+            if *value > self.logged[i] && wall - self.logged_at[i] >= LOG_EVERY_S {
+                let new = *value - self.logged[i];
+                tracing::warn!(event = "robot_fault", condition = *name, count = *value, new);
+                self.logged[i] = *value;
+                self.logged_at[i] = wall;
+            }
         }
     }
 }
@@ -1083,7 +1097,7 @@ impl Robot for Ros2Robot {
             }
             None => None,
         };
-        self.update_status(source);
+        self.update_status(source, wall);
         agent.set_robot_status(self.status);
         n2.or(notice)
     }

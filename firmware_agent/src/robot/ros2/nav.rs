@@ -137,7 +137,11 @@ enum Phase {
     Idle,
     Sending { query: u32, sent_wall: f64 },
     Active { query: u32 },
-    Succeeded { at: f64 },
+    /// Reached (Nav2's SUCCEEDED, or taken from the pose): the agent may
+    /// arrive. `running`: the get_result query of a goal taken as arrived
+    /// without its result, still running on the robot (cancelled when the
+    /// target changes).
+    Succeeded { at: f64, running: Option<u32> },
 }
 
 #[derive(Clone, Copy, Debug)]
@@ -244,13 +248,26 @@ impl NavClient {
             }
             Event::ResultReply { query, status: s } => {
                 let Some(g) = self.goal.as_mut() else { return };
+                if let Phase::Succeeded { running, .. } = &mut g.phase
+                    && *running == Some(query)
+                {
+                    // The late result came after all: nothing to cancel.
+                    *running = None;
+                    return;
+                }
                 if g.phase != (Phase::Active { query }) {
                     return;
                 }
                 self.conclude(s, fleet);
             }
             Event::QueryDone { query, replied } => {
-                let Some(g) = self.goal.as_ref() else { return };
+                let Some(g) = self.goal.as_mut() else { return };
+                if let Phase::Succeeded { running, .. } = &mut g.phase
+                    && *running == Some(query)
+                {
+                    *running = None;
+                    return;
+                }
                 match g.phase {
                     Phase::Sending { query: q, .. } if q == query && !replied => {
                         self.counters.no_response += 1;
@@ -282,7 +299,10 @@ impl NavClient {
             status::SUCCEEDED => {
                 self.counters.goals_succeeded += 1;
                 if let Some(g) = self.goal.as_mut() {
-                    g.phase = Phase::Succeeded { at: fleet };
+                    g.phase = Phase::Succeeded {
+                        at: fleet,
+                        running: None,
+                    };
                 }
             }
             status::ABORTED => {
@@ -332,7 +352,10 @@ impl NavClient {
         if let Some(g) = self.goal
             && desired.is_none_or(|t| t.node != g.target.node)
         {
-            if matches!(g.phase, Phase::Sending { .. } | Phase::Active { .. }) {
+            if matches!(
+                g.phase,
+                Phase::Sending { .. } | Phase::Active { .. } | Phase::Succeeded { running: Some(_), .. }
+            ) {
                 self.counters.goals_canceled += 1;
                 let _ = out.push(Command::Cancel { goal_id: g.goal_id });
             }
@@ -389,7 +412,7 @@ impl NavClient {
                 }
                 self.gave_up.take().map(Outcome::GaveUp)
             }
-            Phase::Active { .. } => {
+            Phase::Active { query } => {
                 if let Some((s, seen)) = g.status_seen
                     && wall - seen > limits.service_timeout_s
                 {
@@ -401,7 +424,10 @@ impl NavClient {
                     let since = *g.near_since.get_or_insert(fleet);
                     if fleet - since > limits.result_grace_s {
                         self.counters.results_late += 1;
-                        g.phase = Phase::Succeeded { at: fleet };
+                        g.phase = Phase::Succeeded {
+                            at: fleet,
+                            running: Some(query),
+                        };
                         return Some(Outcome::Reached(t.node));
                     }
                 } else {
@@ -409,7 +435,7 @@ impl NavClient {
                 }
                 None
             }
-            Phase::Succeeded { at } => {
+            Phase::Succeeded { at, .. } => {
                 if near {
                     return Some(Outcome::Reached(t.node));
                 }
@@ -523,12 +549,35 @@ mod tests {
     fn a_late_result_is_taken_from_the_pose_and_counted() {
         let mut c = client();
         let (_, out) = step(&mut c, Some(T), 0.0, 0.0);
-        let (_, q) = sent(&out);
+        let (id, q) = sent(&out);
         c.on_event(Event::SendGoalReply { query: q, accepted: true }, 0.0, 0.0);
         assert_eq!(step(&mut c, Some(T), 10.0, 1.0).0, None);
         assert_eq!(step(&mut c, Some(T), 10.0, 4.0).0, None);
         assert_eq!(step(&mut c, Some(T), 10.0, 5.5).0, Some(Outcome::Reached(7)));
         assert_eq!(c.counters().results_late, 1);
+        // The agent moves on: the goal still running on the robot is
+        // cancelled before the next one goes out.
+        let (_, out) = step(&mut c, Some(Target { node: 8, ..T }), 10.0, 6.0);
+        assert_eq!(out.first(), Some(&Command::Cancel { goal_id: id }), "{out:?}");
+        assert!(matches!(out.get(1), Some(Command::SendGoal { target, .. }) if target.node == 8));
+        assert_eq!(c.counters().goals_canceled, 1);
+    }
+
+    #[test]
+    fn a_late_result_that_comes_leaves_nothing_to_cancel() {
+        let mut c = client();
+        let (_, out) = step(&mut c, Some(T), 0.0, 0.0);
+        let (_, q) = sent(&out);
+        c.on_event(Event::SendGoalReply { query: q, accepted: true }, 0.0, 0.0);
+        let (_, out) = step(&mut c, Some(T), 10.0, 1.0);
+        let Some(Command::GetResult { query, .. }) = out.first().copied() else {
+            panic!("{out:?}")
+        };
+        assert_eq!(step(&mut c, Some(T), 10.0, 5.5).0, Some(Outcome::Reached(7)));
+        c.on_event(Event::ResultReply { query, status: status::SUCCEEDED }, 6.0, 6.0);
+        let (_, out) = step(&mut c, Some(Target { node: 8, ..T }), 10.0, 6.5);
+        assert!(matches!(out.first(), Some(Command::SendGoal { target, .. }) if target.node == 8), "{out:?}");
+        assert_eq!(c.counters().goals_canceled, 0);
     }
 
     #[test]
