@@ -27,7 +27,6 @@
 //! longer match the agent's) and `router-down` (the router session closed,
 //! and opened afresh, goals forgotten, when the window ends).
 
-use std::str::FromStr;
 use std::sync::{Arc, Mutex};
 
 use firmware_agent::robot::ros2::msgs::{self, GoalStatus, Quat, Stamped, Time, Uuid, status};
@@ -39,6 +38,11 @@ use serde::Serialize;
 use zenoh::Wait;
 use zenoh::liveliness::LivelinessToken;
 use zenoh::query::{Query, Queryable};
+
+mod fault;
+
+use self::fault::Active;
+pub use self::fault::{Nav2Fault, Nav2FaultKind};
 
 /// An accepted goal is aborted this long (simulated seconds) after
 /// acceptance during an `abort` fault.
@@ -60,99 +64,6 @@ pub const MAP_TO_ODOM: Pose2 = Pose2 {
     y: -2.0,
     yaw: 0.1,
 };
-
-/// What a fault does.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum Nav2FaultKind {
-    Reject,
-    Abort,
-    SlowResult,
-    NoAttachment,
-    WrongHash,
-    RouterDown,
-}
-
-impl Nav2FaultKind {
-    pub const ALL: [Nav2FaultKind; 6] = [
-        Nav2FaultKind::Reject,
-        Nav2FaultKind::Abort,
-        Nav2FaultKind::SlowResult,
-        Nav2FaultKind::NoAttachment,
-        Nav2FaultKind::WrongHash,
-        Nav2FaultKind::RouterDown,
-    ];
-
-    pub fn name(self) -> &'static str {
-        match self {
-            Nav2FaultKind::Reject => "reject",
-            Nav2FaultKind::Abort => "abort",
-            Nav2FaultKind::SlowResult => "slow-result",
-            Nav2FaultKind::NoAttachment => "no-attachment",
-            Nav2FaultKind::WrongHash => "wrong-hash",
-            Nav2FaultKind::RouterDown => "router-down",
-        }
-    }
-}
-
-/// One fault window: `KIND@FROM:FOR` (all robots) or `KIND@FROM:FOR:ROBOT`,
-/// simulated seconds, e.g. `reject@100:40` or `router-down@200:30:1`.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
-pub struct Nav2Fault {
-    pub kind: Nav2FaultKind,
-    pub from_s: f64,
-    pub for_s: f64,
-    pub robot: Option<AgentId>,
-}
-
-impl Nav2Fault {
-    fn active(&self, robot: AgentId, t: f64) -> bool {
-        self.robot.is_none_or(|r| r == robot) && t >= self.from_s && t < self.from_s + self.for_s
-    }
-}
-
-impl FromStr for Nav2Fault {
-    type Err = String;
-
-    fn from_str(s: &str) -> Result<Self, String> {
-        let form = "KIND@FROM:FOR[:ROBOT] in simulated seconds, e.g. reject@100:40";
-        let (kind, rest) = s
-            .split_once('@')
-            .ok_or_else(|| format!("{s:?}: expected {form}"))?;
-        let kind = Nav2FaultKind::ALL
-            .into_iter()
-            .find(|k| k.name() == kind)
-            .ok_or_else(|| {
-                let names: Vec<_> = Nav2FaultKind::ALL.iter().map(|k| k.name()).collect();
-                format!("{s:?}: unknown fault {kind:?} (one of {})", names.join(", "))
-            })?;
-        let parts: Vec<&str> = rest.split(':').collect();
-        let num = |p: &str, what: &str| -> Result<f64, String> {
-            p.parse::<f64>()
-                .ok()
-                .filter(|v| v.is_finite() && *v >= 0.0)
-                .ok_or_else(|| format!("{s:?}: {what} {p:?} is not a time in seconds ({form})"))
-        };
-        let (from_s, for_s, robot) = match parts.as_slice() {
-            [a, b] => (num(a, "FROM")?, num(b, "FOR")?, None),
-            [a, b, r] => (
-                num(a, "FROM")?,
-                num(b, "FOR")?,
-                Some(
-                    r.parse::<AgentId>()
-                        .map_err(|_| format!("{s:?}: ROBOT {r:?} is not a robot id"))?,
-                ),
-            ),
-            _ => return Err(format!("{s:?}: expected {form}")),
-        };
-        Ok(Nav2Fault {
-            kind,
-            from_s,
-            for_s,
-            robot,
-        })
-    }
-}
 
 /// The ROS side of a SIL run.
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -180,16 +91,6 @@ pub struct Nav2Counters {
     pub router_restarts: u64,
 }
 
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-struct Active {
-    reject: bool,
-    abort: bool,
-    slow: bool,
-    no_attachment: bool,
-    wrong_hash: bool,
-    router_down: bool,
-}
-
 #[derive(Clone, Copy, Debug)]
 struct GoalRec {
     id: Uuid,
@@ -204,7 +105,6 @@ struct GoalRec {
 
 /// State the queryables and the harness share.
 struct ServerState {
-    robot: AgentId,
     dialect: Dialect,
     goals: Vec<GoalRec>,
     /// Index in `goals` of the executing goal.
@@ -409,6 +309,16 @@ fn unix_ns() -> i64 {
 }
 
 /// What one router session declares.
+/// What one step publishes besides the robot's pose.
+struct Outgoing {
+    /// Where the robot drives (`None`: it holds still).
+    target: Option<Point2<f32>>,
+    /// The status array, when due.
+    statuses: Option<Vec<GoalStatus>>,
+    feedback_goal: Option<Uuid>,
+    seq: i64,
+}
+
 struct Declared {
     session: zenoh::Session,
     _queryables: Vec<Queryable<()>>,
@@ -450,7 +360,6 @@ impl Nav2Sim {
         plan: &Ros2Plan,
     ) -> Result<Nav2Sim, String> {
         let state = Arc::new(Mutex::new(ServerState {
-            robot,
             dialect: plan.dialect,
             goals: Vec::new(),
             executing: None,
@@ -538,8 +447,7 @@ impl Nav2Sim {
         }
         let zid = session.zid().to_string();
         let mut tokens = Vec::new();
-        let mut send_goal_token = None;
-        match self.dialect {
+        let send_goal_token = match self.dialect {
             Dialect::RmwZenoh => {
                 let node = "bt_navigator";
                 let token = |eid: u32, kind: EntityKind, topic: Option<(&str, &RosType, Qos)>| {
@@ -577,13 +485,13 @@ impl Nav2Sim {
                     );
                 }
                 let sg = token(1, EntityKind::Service, Some((&service("send_goal"), &wire::NAV_SEND_GOAL, Qos::DEFAULT_10)));
-                send_goal_token = Some(
+                Some(
                     session
                         .liveliness()
                         .declare_token(sg.clone())
                         .wait()
                         .map_err(|e| format!("token {sg}: {e}"))?,
-                );
+                )
             }
             Dialect::Ros2dds => {
                 let k = format!(
@@ -591,15 +499,15 @@ impl Nav2Sim {
                     wire::bridge_escape(action.trim_start_matches('/')),
                     wire::bridge_escape(wire::NAVIGATE_TO_POSE)
                 );
-                send_goal_token = Some(
+                Some(
                     session
                         .liveliness()
                         .declare_token(k.clone())
                         .wait()
                         .map_err(|e| format!("token {k}: {e}"))?,
-                );
+                )
             }
-        }
+        };
         Ok(Declared {
             session,
             _queryables: queryables,
@@ -609,11 +517,11 @@ impl Nav2Sim {
         })
     }
 
-    /// The wrong-hash send_goal token (the server as an agent with the
-    /// right hash sees it: another type).
-    fn wrong_token_key(&self, zid: &str) -> String {
+    /// The server's send_goal token with type hash `hash` (the wrong-hash
+    /// fault's: the agent sees a server of another type).
+    fn send_goal_token_key(&self, zid: &str, hash: &'static str) -> String {
         let t = RosType {
-            jazzy_hash: WRONG_HASH,
+            jazzy_hash: hash,
             ..wire::NAV_SEND_GOAL
         };
         wire::liveliness_token(
@@ -667,22 +575,18 @@ impl Nav2Sim {
         measured: (Point2<f32>, f32),
         pose_due: bool,
     ) -> Option<Point2<f32>> {
-        let mut a = Active::default();
-        for f in &self.faults {
-            if f.active(self.robot, t) {
-                match f.kind {
-                    Nav2FaultKind::Reject => a.reject = true,
-                    Nav2FaultKind::Abort => a.abort = true,
-                    Nav2FaultKind::SlowResult => a.slow = true,
-                    Nav2FaultKind::NoAttachment => a.no_attachment = true,
-                    Nav2FaultKind::WrongHash => a.wrong_hash = true,
-                    Nav2FaultKind::RouterDown => a.router_down = true,
-                }
-            }
-        }
+        let a = Active::at(&self.faults, self.robot, t);
         let before = self.state.lock().map(|s| s.faults).unwrap_or_default();
         self.note_faults(before, a, t);
-        // The router goes down, or comes back with a fresh Nav2.
+        self.router_fault(a);
+        self.hash_fault(a);
+        let out = self.progress(t, a, reached)?;
+        self.publish(t, a, &out, measured, pose_due);
+        out.target
+    }
+
+    /// The router goes down, or comes back with a fresh Nav2.
+    fn router_fault(&mut self, a: Active) {
         if a.router_down && self.declared.is_some() {
             if let Some(d) = self.declared.take() {
                 drop(d.tokens);
@@ -707,97 +611,92 @@ impl Nav2Sim {
                 Err(e) => tracing::warn!("robot {} router restart: {e}", self.robot),
             }
         }
-        // The wrong-hash fault swaps the server's send_goal token.
-        if let Some(d) = self.declared.as_mut()
-            && self.dialect == Dialect::RmwZenoh
-        {
-            if a.wrong_hash && d.wrong_token.is_none() {
-                d.send_goal_token = None;
-                let k = {
-                    let zid = d.session.zid().to_string();
-                    let t = RosType {
-                        jazzy_hash: WRONG_HASH,
-                        ..wire::NAV_SEND_GOAL
-                    };
-                    let _ = t;
-                    zid
-                };
-                let key = self.wrong_token_key(&k);
-                let d = self.declared.as_mut()?;
-                d.wrong_token = d.session.liveliness().declare_token(key).wait().ok();
-            } else if !a.wrong_hash && d.wrong_token.is_some() {
-                d.wrong_token = None;
-                let zid = d.session.zid().to_string();
-                let sg = wire::liveliness_token(
-                    0,
-                    &zid,
-                    0,
-                    1,
-                    EntityKind::Service,
-                    &self.namespace,
-                    "bt_navigator",
-                    Some((
-                        &self.fq("navigate_to_pose/_action/send_goal"),
-                        &wire::NAV_SEND_GOAL,
-                        Distro::Jazzy,
-                        Qos::DEFAULT_10,
-                    )),
-                );
-                let d = self.declared.as_mut()?;
-                d.send_goal_token = d.session.liveliness().declare_token(sg).wait().ok();
-            }
-        }
+    }
 
-        // Goal progress.
-        let (target, statuses, feedback_goal, seq) = {
-            let Ok(mut s) = self.state.lock() else {
-                return None;
-            };
-            s.faults = a;
-            s.now_s = t;
-            if let Some(i) = s.executing {
-                let g = s.goals[i];
-                let goal = Point2::new(g.x, g.y);
-                if a.abort && t - g.accepted_s >= ABORT_AFTER_S {
-                    s.finish(i, status::ABORTED);
-                } else if reached(goal) {
-                    let at = *s.goals[i].reached_s.get_or_insert(t);
-                    if !a.slow || t - at >= SLOW_RESULT_S {
-                        s.finish(i, status::SUCCEEDED);
-                    }
+    /// The wrong-hash fault swaps the server's send_goal token for one with
+    /// another type hash, and back.
+    fn hash_fault(&mut self, a: Active) {
+        if self.dialect != Dialect::RmwZenoh {
+            return;
+        }
+        let Some(zid) = self.declared.as_ref().map(|d| d.session.zid().to_string()) else {
+            return;
+        };
+        let wrong = self.send_goal_token_key(&zid, WRONG_HASH);
+        let right = self.send_goal_token_key(&zid, wire::NAV_SEND_GOAL.jazzy_hash);
+        let Some(d) = self.declared.as_mut() else {
+            return;
+        };
+        if a.wrong_hash && d.wrong_token.is_none() {
+            d.send_goal_token = None;
+            d.wrong_token = d.session.liveliness().declare_token(wrong).wait().ok();
+        } else if !a.wrong_hash && d.wrong_token.is_some() {
+            d.wrong_token = None;
+            d.send_goal_token = d.session.liveliness().declare_token(right).wait().ok();
+        }
+    }
+
+    /// Goal progress: ends the executing goal (reached, or aborted by the
+    /// fault), and says what to publish.
+    fn progress(&mut self, t: f64, a: Active, reached: impl Fn(Point2<f32>) -> bool) -> Option<Outgoing> {
+        let Ok(mut s) = self.state.lock() else {
+            return None;
+        };
+        s.faults = a;
+        s.now_s = t;
+        if let Some(i) = s.executing {
+            let g = s.goals[i];
+            let goal = Point2::new(g.x, g.y);
+            if a.abort && t - g.accepted_s >= ABORT_AFTER_S {
+                s.finish(i, status::ABORTED);
+            } else if reached(goal) {
+                let at = *s.goals[i].reached_s.get_or_insert(t);
+                if !a.slow || t - at >= SLOW_RESULT_S {
+                    s.finish(i, status::SUCCEEDED);
                 }
             }
-            let target = s.executing.map(|i| Point2::new(s.goals[i].x, s.goals[i].y));
-            // Robots at their goal wait for the (slow) result: hold still.
-            let target = match s.executing {
-                Some(i) if s.goals[i].reached_s.is_some() => None,
-                _ => target,
-            };
-            let due = s.status_changed || t - self.last_status_s >= 1.0;
-            s.status_changed = false;
-            let statuses: Option<Vec<GoalStatus>> = due.then(|| {
-                s.goals
-                    .iter()
-                    .map(|g| GoalStatus {
-                        goal_id: g.id,
-                        stamp: g.stamp,
-                        status: g.status,
-                    })
-                    .collect()
-            });
-            s.seq += 1;
-            let seq = s.seq;
-            (target, statuses, s.executing.map(|i| s.goals[i].id), seq)
+        }
+        let target = s.executing.map(|i| Point2::new(s.goals[i].x, s.goals[i].y));
+        // Robots at their goal wait for the (slow) result: hold still.
+        let target = match s.executing {
+            Some(i) if s.goals[i].reached_s.is_some() => None,
+            _ => target,
         };
+        let due = s.status_changed || t - self.last_status_s >= 1.0;
+        s.status_changed = false;
+        let statuses: Option<Vec<GoalStatus>> = due.then(|| {
+            s.goals
+                .iter()
+                .map(|g| GoalStatus {
+                    goal_id: g.id,
+                    stamp: g.stamp,
+                    status: g.status,
+                })
+                .collect()
+        });
+        s.seq += 1;
+        let seq = s.seq;
+        Some(Outgoing {
+            target,
+            statuses,
+            feedback_goal: s.executing.map(|i| s.goals[i].id),
+            seq,
+        })
+    }
+
+    /// TF, odometry, AMCL's pose, the action's status and feedback, at
+    /// their usual rates.
+    fn publish(&mut self, t: f64, a: Active, out: &Outgoing, measured: (Point2<f32>, f32), pose_due: bool) {
         let Some(d) = self.declared.as_ref() else {
-            return target;
+            return;
         };
+        let (target, seq, feedback_goal) = (out.target, out.seq, out.feedback_goal);
         let stamp = Time::from_secs(t);
         let mut buf = vec![0u8; 2048];
         let tf = self.fq("tf");
-        if let Some(st) = statuses {
+        if let Some(st) = &out.statuses {
             self.last_status_s = t;
-            if let Ok(b) = msgs::write_status_array(&mut buf, &st) {
+            if let Ok(b) = msgs::write_status_array(&mut buf, st) {
                 self.put(d, &self.fq("navigate_to_pose/_action/status"), &wire::GOAL_STATUS_ARRAY, b, a, seq);
             }
         }
@@ -853,7 +752,6 @@ impl Nav2Sim {
                 self.put(d, &self.fq("navigate_to_pose/_action/feedback"), &wire::NAV_FEEDBACK, b, a, seq);
             }
         }
-        target
     }
 
     fn note_faults(&mut self, before: Active, now: Active, t: f64) {

@@ -26,45 +26,43 @@
 //! per condition); none stops the agent.
 
 pub mod cdr;
+mod inbound;
 pub mod msgs;
 pub mod nav;
 pub mod pose;
+mod settings;
+mod status;
 pub mod wire;
 
+pub use settings::{DEFAULT_ROUTER, Ros2Settings};
+pub use status::{LinkCounters, Ros2Status};
+
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::thread::Thread;
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
-use crossbeam_queue::ArrayQueue;
 use nalgebra::Point2;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use serde::{Deserialize, Serialize};
 use zenoh::Wait;
 use zenoh::handlers::CallbackDrop;
 use zenoh::key_expr::KeyExpr;
 use zenoh::liveliness::LivelinessToken;
 use zenoh::pubsub::Subscriber;
 use zenoh::query::{ConsolidationMode, Querier, QueryTarget, Reply};
-use zenoh::sample::{Sample, SampleKind};
 
+use self::inbound::{Inbound, Kind, Shared, Stream, bump};
 use self::msgs::{Quat, Stamped, Time};
-use self::nav::{Command, Event, NavClient, NavCounters, NavLimits, Target};
-use self::pose::{Frames, Pose2, PoseEstimator, PoseSource};
-use self::wire::{Attachment, Dialect, Distro, EntityKind, Qos, RosType};
+use self::nav::{Command, Event, NavClient, Target};
+use self::pose::{Pose2, PoseEstimator, PoseSource};
+use self::wire::{Attachment, Dialect, EntityKind, Qos, RosType};
 use super::{Robot, RobotError};
 use crate::agent::{Agent, Notice};
-
-/// rmw_zenoh's router listens here by default.
-pub const DEFAULT_ROUTER: &str = "tcp/localhost:7447";
 
 /// Largest payload taken from the robot (a TF message of a robot with many
 /// joints fits; a larger one is counted as `oversized` and dropped).
 pub const MAX_PAYLOAD: usize = 4096;
-
-/// Room for an attachment of either rmw_zenoh form.
-const MAX_ATTACHMENT: usize = 96;
 
 /// Inbound ring capacity: TF comes at tens of hertz, a few replies per goal.
 pub const ROS_RING: usize = 64;
@@ -73,490 +71,6 @@ pub const ROS_RING: usize = 64;
 /// the largest timeout it takes; a year is as good and keeps Zenoh's timer
 /// arithmetic far from overflow.
 pub const RESULT_TIMEOUT: Duration = Duration::from_secs(365 * 24 * 3600);
-
-/// `robot` settings for `"interface": "ros2"` (docs/ros2.md).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Ros2Settings {
-    /// The robot's ROS namespace (`/robot1`; empty: none). With `ros2dds`,
-    /// the bridge's namespace.
-    #[serde(default)]
-    pub namespace: String,
-    /// `ROS_DOMAIN_ID` of the robot (rmw_zenoh's first key chunk).
-    #[serde(default)]
-    pub domain_id: u32,
-    /// The robot's Zenoh router (rmw_zenohd, or the bridge), a Zenoh
-    /// endpoint.
-    #[serde(default = "default_router")]
-    pub router: String,
-    /// `rmw_zenoh` or `ros2dds`.
-    #[serde(default)]
-    pub dialect: Dialect,
-    /// `jazzy` (type hashes) or `humble` (`TypeHashNotSupported`).
-    #[serde(default)]
-    pub distro: Distro,
-    /// TF frame names.
-    #[serde(default)]
-    pub frames: Frames,
-    /// The Nav2 action, relative to the namespace or absolute.
-    #[serde(default = "default_action")]
-    pub action: String,
-    /// The TF topic (Nav2 in a namespace usually remaps `/tf` to `tf`).
-    #[serde(default = "default_tf")]
-    pub tf_topic: String,
-    /// AMCL's pose topic (a fallback to TF).
-    #[serde(default = "default_amcl")]
-    pub amcl_pose_topic: String,
-    /// The agent's node name in the ROS graph.
-    #[serde(default = "default_node")]
-    pub node_name: String,
-    /// Retries of a rejected, aborted or unanswered goal before the agent
-    /// decides again.
-    #[serde(default = "default_retries")]
-    pub goal_retries: u32,
-    /// Wall seconds to wait for a send_goal reply.
-    #[serde(default = "default_service_timeout")]
-    pub service_timeout_s: f64,
-    /// Fleet seconds the robot may stand at its goal without Nav2's result
-    /// before the agent takes the arrival (and cancels the goal).
-    #[serde(default = "default_grace")]
-    pub result_grace_s: f64,
-    /// Fleet seconds between a failed goal and its retry.
-    #[serde(default = "default_retry_delay")]
-    pub retry_delay_s: f64,
-    /// Wall seconds after which a pose is too old to use.
-    #[serde(default = "default_pose_timeout")]
-    pub pose_timeout_s: f64,
-    /// Write the attachment in the key-value form of rmw_zenoh_cpp before
-    /// 0.2.4 (both forms are read).
-    #[serde(default)]
-    pub legacy_attachment: bool,
-    /// The behaviour tree of every goal (empty: Nav2's default).
-    #[serde(default)]
-    pub behavior_tree: String,
-}
-
-fn default_router() -> String {
-    DEFAULT_ROUTER.to_owned()
-}
-fn default_action() -> String {
-    "navigate_to_pose".to_owned()
-}
-fn default_tf() -> String {
-    "tf".to_owned()
-}
-fn default_amcl() -> String {
-    "amcl_pose".to_owned()
-}
-fn default_node() -> String {
-    "magec_agent".to_owned()
-}
-fn default_retries() -> u32 {
-    3
-}
-fn default_service_timeout() -> f64 {
-    5.0
-}
-fn default_grace() -> f64 {
-    5.0
-}
-fn default_retry_delay() -> f64 {
-    2.0
-}
-fn default_pose_timeout() -> f64 {
-    2.0
-}
-
-impl Default for Ros2Settings {
-    fn default() -> Self {
-        Ros2Settings {
-            namespace: String::new(),
-            domain_id: 0,
-            router: default_router(),
-            dialect: Dialect::RmwZenoh,
-            distro: Distro::Jazzy,
-            frames: Frames::default(),
-            action: default_action(),
-            tf_topic: default_tf(),
-            amcl_pose_topic: default_amcl(),
-            node_name: default_node(),
-            goal_retries: default_retries(),
-            service_timeout_s: default_service_timeout(),
-            result_grace_s: default_grace(),
-            retry_delay_s: default_retry_delay(),
-            pose_timeout_s: default_pose_timeout(),
-            legacy_attachment: false,
-            behavior_tree: String::new(),
-        }
-    }
-}
-
-/// Whether `name` is a ROS name (rcl's rules: tokens of letters, digits and
-/// `_`, not starting with a digit, separated by single `/`, no trailing
-/// `/`); `absolute_ok` allows a leading `/`, `empty_ok` the empty name.
-fn ros_name_problem(name: &str, empty_ok: bool) -> Option<String> {
-    if name.is_empty() {
-        return (!empty_ok).then(|| "must not be empty".to_owned());
-    }
-    let body = name.strip_prefix('/').unwrap_or(name);
-    if body.is_empty() || body.ends_with('/') {
-        return Some(format!("{name:?} must not end with '/'"));
-    }
-    for token in body.split('/') {
-        if token.is_empty() {
-            return Some(format!("{name:?} has an empty token (\"//\")"));
-        }
-        if token.starts_with(|c: char| c.is_ascii_digit()) {
-            return Some(format!("{name:?}: token {token:?} starts with a digit"));
-        }
-        if let Some(c) = token.chars().find(|c| !(c.is_ascii_alphanumeric() || *c == '_')) {
-            return Some(format!("{name:?} contains {c:?} (ROS names are letters, digits, '_' and '/')"));
-        }
-    }
-    None
-}
-
-impl Ros2Settings {
-    /// Checks every field; the error is (field, problem), the field as the
-    /// configuration names it (`robot.namespace`).
-    pub fn check(&self) -> Result<(), (&'static str, String)> {
-        let bad = |f: &'static str, p: String| Err((f, p));
-        if !self.namespace.is_empty() && !self.namespace.starts_with('/') {
-            return bad(
-                "robot.namespace",
-                format!("{:?} must be absolute (start with '/') or empty", self.namespace),
-            );
-        }
-        if let Some(p) = ros_name_problem(&self.namespace, true) {
-            return bad("robot.namespace", p);
-        }
-        // DDS's limit, which ROS keeps for every middleware.
-        if self.domain_id > 232 {
-            return bad("robot.domain_id", format!("{} is outside 0..=232", self.domain_id));
-        }
-        match self.router.parse::<zenoh::config::EndPoint>() {
-            Err(e) => return bad("robot.router", format!("{:?} is not a Zenoh endpoint: {e}", self.router)),
-            Ok(ep) => {
-                let proto = ep.protocol();
-                if !matches!(proto.as_str(), "tcp" | "udp") {
-                    return bad(
-                        "robot.router",
-                        format!(
-                            "protocol {:?}: the robot's router is reached over tcp or udp \
-                             (it runs on the robot, usually tcp/localhost:7447)",
-                            proto.as_str()
-                        ),
-                    );
-                }
-            }
-        }
-        for (field, name) in [
-            ("robot.action", &self.action),
-            ("robot.tf_topic", &self.tf_topic),
-            ("robot.amcl_pose_topic", &self.amcl_pose_topic),
-        ] {
-            if let Some(p) = ros_name_problem(name, false) {
-                return bad(field, p);
-            }
-        }
-        if let Some(p) = ros_name_problem(&self.node_name, false) {
-            return bad("robot.node_name", p);
-        }
-        if self.node_name.contains('/') {
-            return bad("robot.node_name", format!("{:?} must be a single token", self.node_name));
-        }
-        for (field, frame) in [
-            ("robot.frames.map", &self.frames.map),
-            ("robot.frames.odom", &self.frames.odom),
-            ("robot.frames.base", &self.frames.base),
-        ] {
-            let f = frame.trim_start_matches('/');
-            if f.is_empty() || f.contains(char::is_whitespace) {
-                return bad(field, format!("{frame:?} is not a TF frame id"));
-            }
-        }
-        if self.frames.map == self.frames.odom
-            || self.frames.odom == self.frames.base
-            || self.frames.map == self.frames.base
-        {
-            return bad("robot.frames", "map, odom and base frames must differ".to_owned());
-        }
-        if self.goal_retries > 100 {
-            return bad("robot.goal_retries", format!("{} is above 100", self.goal_retries));
-        }
-        for (field, v) in [
-            ("robot.service_timeout_s", self.service_timeout_s),
-            ("robot.result_grace_s", self.result_grace_s),
-            ("robot.pose_timeout_s", self.pose_timeout_s),
-        ] {
-            if !(v.is_finite() && v > 0.0) {
-                return bad(field, format!("{v} must be positive and finite"));
-            }
-        }
-        if !(self.retry_delay_s.is_finite() && self.retry_delay_s >= 0.0) {
-            return bad(
-                "robot.retry_delay_s",
-                format!("{} must be a duration in seconds", self.retry_delay_s),
-            );
-        }
-        if self.behavior_tree.len() > 1024 {
-            return bad("robot.behavior_tree", "longer than 1024 bytes".to_owned());
-        }
-        Ok(())
-    }
-
-    /// The fully qualified name of `name` in the robot's namespace.
-    fn fq(&self, name: &str) -> String {
-        wire::qualify(&self.namespace, name)
-    }
-
-    fn key(&self, fq: &str, t: &RosType) -> String {
-        wire::key(self.dialect, self.distro, self.domain_id, fq, t)
-    }
-}
-
-/// Transport-level counters (each a named fault condition).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
-pub struct LinkCounters {
-    /// Samples or replies without the attachment rmw_zenoh requires: dropped.
-    pub missing_attachment: u64,
-    /// Attachments in neither rmw_zenoh form: dropped.
-    pub bad_attachment: u64,
-    /// Samples on our topics, or action servers, with another type hash
-    /// than ours (another ROS distribution or nav2 version): dropped.
-    pub type_hash_mismatch: u64,
-    /// Payloads that are not the CDR of their type.
-    pub malformed: u64,
-    /// Payloads over [`MAX_PAYLOAD`].
-    pub oversized: u64,
-    /// Inbound samples evicted from a full ring.
-    pub ring_overflow: u64,
-    /// Error replies to our queries, and Zenoh refusing a query.
-    pub query_errors: u64,
-    /// Poses in a frame other than the map frame.
-    pub wrong_frame: u64,
-    /// Times the pose became older than `pose_timeout_s`.
-    pub pose_stale: u64,
-}
-
-/// What the agent's telemetry says about its ROS robot (`robot` object).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
-pub struct Ros2Status {
-    pub interface: &'static str,
-    pub dialect: &'static str,
-    pub pose_source: PoseSource,
-    /// Whether the action server's token is seen (`None`: not yet known).
-    pub server_up: Option<bool>,
-    /// The graph node of the goal being pursued, and its attempt.
-    pub goal_node: Option<proto::NodeId>,
-    pub goal_attempt: u32,
-    #[serde(flatten)]
-    pub nav: NavCounters,
-    #[serde(flatten)]
-    pub link: LinkCounters,
-}
-
-impl Ros2Status {
-    /// Every counter with its name (for the fault log).
-    pub fn named(&self) -> [(&'static str, u64); 23] {
-        let n = &self.nav;
-        let l = &self.link;
-        [
-            ("goals_sent", n.goals_sent),
-            ("goals_accepted", n.goals_accepted),
-            ("goals_succeeded", n.goals_succeeded),
-            ("goals_rejected", n.goals_rejected),
-            ("goals_aborted", n.goals_aborted),
-            ("goals_canceled_by_robot", n.goals_canceled_by_robot),
-            ("goals_canceled", n.goals_canceled),
-            ("goals_given_up", n.goals_given_up),
-            ("no_response", n.no_response),
-            ("results_late", n.results_late),
-            ("results_lost", n.results_lost),
-            ("results_from_status", n.results_from_status),
-            ("succeeded_far", n.succeeded_far),
-            ("server_lost", n.server_lost),
-            ("missing_attachment", l.missing_attachment),
-            ("bad_attachment", l.bad_attachment),
-            ("type_hash_mismatch", l.type_hash_mismatch),
-            ("malformed", l.malformed),
-            ("oversized", l.oversized),
-            ("ring_overflow", l.ring_overflow),
-            ("query_errors", l.query_errors),
-            ("wrong_frame", l.wrong_frame),
-            ("pose_stale", l.pose_stale),
-        ]
-    }
-
-    /// Which counters are faults (the others count normal operation).
-    pub fn is_fault(name: &str) -> bool {
-        !matches!(
-            name,
-            "goals_sent" | "goals_accepted" | "goals_succeeded" | "goals_canceled"
-        )
-    }
-}
-
-/// Which stream or query an inbound item belongs to.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-enum Stream {
-    Tf,
-    Amcl,
-    Feedback,
-    Status,
-    SendGoal,
-    GetResult,
-    Cancel,
-}
-
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-enum Kind {
-    Sample(Stream),
-    Reply { stream: Stream, query: u32 },
-    Done { query: u32, replied: bool },
-    Server { up: bool },
-}
-
-/// One sample or reply, copied into fixed buffers.
-#[derive(Clone)]
-struct Inbound {
-    kind: Kind,
-    len: usize,
-    bytes: [u8; MAX_PAYLOAD],
-}
-
-impl Inbound {
-    fn payload(&self) -> &[u8] {
-        &self.bytes[..self.len.min(MAX_PAYLOAD)]
-    }
-}
-
-/// What the callbacks and the loop share.
-struct Shared {
-    owner: Thread,
-    ring: ArrayQueue<Inbound>,
-    dialect: Dialect,
-    our_hash: &'static str,
-    /// The mangled (rmw_zenoh) or escaped (bridge) name that identifies the
-    /// action server's token.
-    server_marker: String,
-    missing_attachment: AtomicU64,
-    bad_attachment: AtomicU64,
-    type_hash_mismatch: AtomicU64,
-    oversized: AtomicU64,
-    ring_overflow: AtomicU64,
-    query_errors: AtomicU64,
-    /// Our server tokens currently alive.
-    servers_alive: AtomicU64,
-}
-
-fn bump(c: &AtomicU64) {
-    c.fetch_add(1, Ordering::Relaxed);
-}
-
-impl Shared {
-    fn push(&self, item: Inbound) {
-        if self.ring.force_push(item).is_some() {
-            bump(&self.ring_overflow);
-        }
-        self.owner.unpark();
-    }
-
-    /// Copies a sample or reply payload; checks the attachment first.
-    /// Runs on a Zenoh thread: no blocking, no panics, no allocation.
-    fn deliver(&self, kind: Kind, sample: &Sample) {
-        if self.dialect == Dialect::RmwZenoh {
-            let Some(att) = sample.attachment() else {
-                bump(&self.missing_attachment);
-                return;
-            };
-            let mut buf = [0u8; MAX_ATTACHMENT];
-            let mut n = 0;
-            for s in att.slices() {
-                let Some(dst) = buf.get_mut(n..n + s.len()) else {
-                    bump(&self.bad_attachment);
-                    return;
-                };
-                dst.copy_from_slice(s);
-                n += s.len();
-            }
-            if Attachment::decode(&buf[..n]).is_err() {
-                bump(&self.bad_attachment);
-                return;
-            }
-        }
-        let payload = sample.payload();
-        if payload.len() > MAX_PAYLOAD {
-            bump(&self.oversized);
-            return;
-        }
-        let mut item = Inbound {
-            kind,
-            len: 0,
-            bytes: [0; MAX_PAYLOAD],
-        };
-        for s in payload.slices() {
-            let end = item.len + s.len();
-            let Some(dst) = item.bytes.get_mut(item.len..end) else {
-                bump(&self.oversized);
-                return;
-            };
-            dst.copy_from_slice(s);
-            item.len = end;
-        }
-        self.push(item);
-    }
-
-    /// A topic sample: its key's hash chunk must be ours (rmw_zenoh).
-    fn on_topic(&self, stream: Stream, hash: &'static str, sample: &Sample) {
-        if self.dialect == Dialect::RmwZenoh
-            && wire::last_chunk(sample.key_expr().as_str()) != hash
-        {
-            bump(&self.type_hash_mismatch);
-            return;
-        }
-        self.deliver(Kind::Sample(stream), sample);
-    }
-
-    fn on_token(&self, sample: &Sample) {
-        let key = sample.key_expr().as_str();
-        let ours = match self.dialect {
-            Dialect::RmwZenoh => match wire::parse_server_token(key) {
-                Some(t) if t.service == self.server_marker => {
-                    if t.hash != self.our_hash {
-                        if sample.kind() == SampleKind::Put {
-                            bump(&self.type_hash_mismatch);
-                        }
-                        return;
-                    }
-                    true
-                }
-                _ => false,
-            },
-            // @/<zid>/@ros2_lv/AS/<escaped key>/<type>
-            Dialect::Ros2dds => key.split('/').nth(4) == Some(self.server_marker.as_str()),
-        };
-        if !ours {
-            return;
-        }
-        let up = sample.kind() == SampleKind::Put;
-        let before = if up {
-            self.servers_alive.fetch_add(1, Ordering::Relaxed)
-        } else {
-            self.servers_alive
-                .fetch_update(Ordering::Relaxed, Ordering::Relaxed, |v| Some(v.saturating_sub(1)))
-                .unwrap_or(0)
-        };
-        // Report transitions only: none → some, some → none.
-        if (up && before == 0) || (!up && before == 1) {
-            self.push(Inbound {
-                kind: Kind::Server { up },
-                len: 0,
-                bytes: [0; MAX_PAYLOAD],
-            });
-        }
-    }
-}
 
 /// One of the action's services, as a client.
 struct Client {
@@ -654,6 +168,45 @@ impl Ros2Robot {
         }
     }
 
+    /// The liveliness subscriber on the action server's token (first, with
+    /// history, so a server already up is seen) and the topic subscribers.
+    fn subscribe(
+        s: &Ros2Settings,
+        session: &zenoh::Session,
+        shared: &Arc<Shared>,
+        topics: &[(Stream, String, RosType, u32)],
+    ) -> Result<Vec<Subscriber<()>>, RobotError> {
+        let mut subscribers = Vec::with_capacity(topics.len() + 1);
+        let lv_key = match s.dialect {
+            Dialect::RmwZenoh => format!("@ros2_lv/{}/**", s.domain_id),
+            Dialect::Ros2dds => "@/*/@ros2_lv/AS/**".to_owned(),
+        };
+        let sh = Arc::clone(shared);
+        subscribers.push(
+            session
+                .liveliness()
+                .declare_subscriber(owned(lv_key.clone())?)
+                .history(true)
+                .callback(move |sample| sh.on_token(&sample))
+                .wait()
+                .map_err(zerr("liveliness subscriber on", &lv_key))?,
+        );
+        for (stream, fq, t, _) in topics {
+            let key = wire::key_any_hash(s.dialect, s.domain_id, fq, t);
+            let sh = Arc::clone(shared);
+            let hash = t.hash(s.distro);
+            let stream = *stream;
+            subscribers.push(
+                session
+                    .declare_subscriber(owned(key.clone())?)
+                    .callback(move |sample| sh.on_topic(stream, hash, &sample))
+                    .wait()
+                    .map_err(zerr("subscriber on", &key))?,
+            );
+        }
+        Ok(subscribers)
+    }
+
     fn declare(
         s: &Ros2Settings,
         agent: proto::AgentId,
@@ -667,38 +220,13 @@ impl Ros2Robot {
             Dialect::RmwZenoh => wire::mangle(&service("send_goal")),
             Dialect::Ros2dds => wire::bridge_escape(action.trim_start_matches('/')),
         };
-        let shared = Arc::new(Shared {
+        let shared = Arc::new(Shared::new(
             owner,
-            ring: ArrayQueue::new(ROS_RING),
-            dialect: s.dialect,
-            our_hash: wire::NAV_SEND_GOAL.hash(s.distro),
+            s.dialect,
+            wire::NAV_SEND_GOAL.hash(s.distro),
             server_marker,
-            missing_attachment: AtomicU64::new(0),
-            bad_attachment: AtomicU64::new(0),
-            type_hash_mismatch: AtomicU64::new(0),
-            oversized: AtomicU64::new(0),
-            ring_overflow: AtomicU64::new(0),
-            query_errors: AtomicU64::new(0),
-            servers_alive: AtomicU64::new(0),
-        });
+        ));
 
-        let mut subscribers = Vec::with_capacity(5);
-        // The server's token first, with history, so a server already up
-        // is seen.
-        let lv_key = match s.dialect {
-            Dialect::RmwZenoh => format!("@ros2_lv/{}/**", s.domain_id),
-            Dialect::Ros2dds => "@/*/@ros2_lv/AS/**".to_owned(),
-        };
-        let sh = Arc::clone(&shared);
-        subscribers.push(
-            session
-                .liveliness()
-                .declare_subscriber(owned(lv_key.clone())?)
-                .history(true)
-                .callback(move |sample| sh.on_token(&sample))
-                .wait()
-                .map_err(zerr("liveliness subscriber on", &lv_key))?,
-        );
         let topics = [
             (Stream::Tf, s.fq(&s.tf_topic), wire::TF_MESSAGE, 100),
             (
@@ -710,19 +238,7 @@ impl Ros2Robot {
             (Stream::Feedback, service("feedback"), wire::NAV_FEEDBACK, 10),
             (Stream::Status, service("status"), wire::GOAL_STATUS_ARRAY, 1),
         ];
-        for (stream, fq, t, _) in &topics {
-            let key = wire::key_any_hash(s.dialect, s.domain_id, fq, t);
-            let sh = Arc::clone(&shared);
-            let hash = t.hash(s.distro);
-            let stream = *stream;
-            subscribers.push(
-                session
-                    .declare_subscriber(owned(key.clone())?)
-                    .callback(move |sample| sh.on_topic(stream, hash, &sample))
-                    .wait()
-                    .map_err(zerr("subscriber on", &key))?,
-            );
-        }
+        let subscribers = Self::subscribe(s, session, &shared, &topics)?;
 
         let zid = session.zid().to_string();
         let node_id = 0;
@@ -786,15 +302,12 @@ impl Ros2Robot {
                         .map_err(zerr("liveliness token", &key))?,
                 );
             }
+        } else {
+            // The bridge routes to plain Zenoh clients: no graph tokens.
+            token_keys.clear();
         }
         let seed = (unix_ns() as u64) ^ (u64::from(std::process::id()) << 16) ^ u64::from(agent);
-        let limits = NavLimits {
-            max_attempts: s.goal_retries + 1,
-            service_timeout_s: s.service_timeout_s,
-            result_grace_s: s.result_grace_s,
-            retry_delay_s: s.retry_delay_s,
-            tolerance_m: f64::from(tolerance_m),
-        };
+        let limits = s.nav_limits(tolerance_m);
         Ok(Ros2Robot {
             settings: s.clone(),
             shared,
@@ -805,17 +318,9 @@ impl Ros2Robot {
             cancel,
             _subscribers: subscribers,
             tokens,
-            token_keys: if s.dialect == Dialect::RmwZenoh {
-                token_keys
-            } else {
-                Vec::new()
-            },
+            token_keys,
             session: None,
-            status: Ros2Status {
-                interface: "ros2",
-                dialect: s.dialect.name(),
-                ..Ros2Status::default()
-            },
+            status: Ros2Status::new(s.dialect),
             logged: [0; 23],
             logged_at: [f64::NEG_INFINITY; 23],
             pose_was_fresh: false,
