@@ -127,3 +127,52 @@ impl Active {
         a
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn fault_windows_parse_and_bad_ones_say_what_is_wrong() {
+        let f: Nav2Fault = "router-down@200:30:1".parse().unwrap();
+        assert_eq!(
+            f,
+            Nav2Fault {
+                kind: Nav2FaultKind::RouterDown,
+                from_s: 200.0,
+                for_s: 30.0,
+                robot: Some(1),
+            }
+        );
+        for k in Nav2FaultKind::ALL {
+            let f: Nav2Fault = format!("{}@1:2", k.name()).parse().unwrap();
+            assert_eq!((f.kind, f.robot), (k, None));
+        }
+        for (bad, says) in [
+            ("reject", "expected KIND@FROM:FOR"),
+            ("explode@1:2", "unknown fault \"explode\""),
+            ("reject@-1:2", "FROM \"-1\""),
+            ("reject@1:inf", "FOR \"inf\""),
+            ("reject@1:2:x", "ROBOT \"x\""),
+            ("reject@1:2:3:4", "expected KIND@FROM:FOR"),
+        ] {
+            let e = bad.parse::<Nav2Fault>().unwrap_err();
+            assert!(e.contains(says), "{bad}: {e}");
+        }
+    }
+
+    #[test]
+    fn a_window_is_in_force_from_its_start_for_its_length_for_its_robots() {
+        let faults = [
+            "reject@10:5".parse::<Nav2Fault>().unwrap(),
+            "abort@12:10:1".parse().unwrap(),
+        ];
+        assert_eq!(Active::at(&faults, 0, 9.9), Active::default());
+        let a = Active::at(&faults, 0, 12.0);
+        assert!(a.reject && !a.abort);
+        let b = Active::at(&faults, 1, 12.0);
+        assert!(b.reject && b.abort);
+        assert_eq!(Active::at(&faults, 0, 15.0), Active::default());
+        assert!(Active::at(&faults, 1, 21.9).abort && !Active::at(&faults, 1, 22.0).abort);
+    }
+}
