@@ -96,9 +96,9 @@ struct SilArgs {
     /// The robots' interface: `magec` (this project's robot keys) or `ros2` (each robot a ROS 2 robot with Nav2 behind its own Zenoh router on loopback, driven through navigate_to_pose and TF; docs/ros2.md).
     #[arg(long, value_enum, default_value_t = RobotInterface::Magec)]
     robot_interface: RobotInterface,
-    /// With --robot-interface ros2: the wire dialect, `rmw_zenoh` (ROS 2 on rmw_zenoh_cpp) or `ros2dds` (a DDS robot behind zenoh-bridge-ros2dds).
-    #[arg(long, value_enum, default_value_t = RosDialect::RmwZenoh)]
-    ros_dialect: RosDialect,
+    /// With --robot-interface ros2: the wire dialect, `rmw_zenoh` (ROS 2 on rmw_zenoh_cpp, the default) or `ros2dds` (a DDS robot behind zenoh-bridge-ros2dds).
+    #[arg(long, value_enum)]
+    ros_dialect: Option<RosDialect>,
     /// With --robot-interface ros2: a fault of the simulated Nav2, KIND@FROM:FOR[:ROBOT] in simulated seconds (repeatable); KIND is reject, abort, slow-result, no-attachment, wrong-hash or router-down; without ROBOT, every robot.
     #[arg(long, value_name = "FAULT")]
     nav2_fault: Vec<sil::nav2::Nav2Fault>,
@@ -248,8 +248,24 @@ fn sil(a: SilArgs) -> Result<(), String> {
     cfg.freezes = a.freeze;
     match a.robot_interface {
         RobotInterface::Ros2 => {
+            if let Some(f) = a
+                .nav2_fault
+                .iter()
+                .find(|f| f.robot.is_some_and(|r| usize::from(r) >= scenario.agents))
+            {
+                return Err(format!(
+                    "--nav2-fault {}@{}:{}:{}: no robot {} in a fleet of {}",
+                    f.kind.name(),
+                    f.from_s,
+                    f.for_s,
+                    f.robot.unwrap_or_default(),
+                    f.robot.unwrap_or_default(),
+                    scenario.agents
+                )
+                .into());
+            }
             cfg.ros2 = Some(sil::nav2::Ros2Plan {
-                dialect: match a.ros_dialect {
+                dialect: match a.ros_dialect.unwrap_or(RosDialect::RmwZenoh) {
                     RosDialect::RmwZenoh => firmware_agent::robot::ros2::wire::Dialect::RmwZenoh,
                     RosDialect::Ros2dds => firmware_agent::robot::ros2::wire::Dialect::Ros2dds,
                 },
@@ -258,6 +274,9 @@ fn sil(a: SilArgs) -> Result<(), String> {
         }
         RobotInterface::Magec if !a.nav2_fault.is_empty() => {
             return Err("--nav2-fault needs --robot-interface ros2".into());
+        }
+        RobotInterface::Magec if a.ros_dialect.is_some() => {
+            return Err("--ros-dialect needs --robot-interface ros2".into());
         }
         RobotInterface::Magec => {}
     }

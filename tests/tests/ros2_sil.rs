@@ -139,3 +139,29 @@ fn a_dds_robot_behind_zenoh_bridge_ros2dds_patrols() {
     }
     assert!(out["decisions"].as_u64().unwrap() >= 4, "{out:#}");
 }
+
+#[test]
+fn bad_ros2_options_are_refused_naming_them() {
+    let bin = binaries();
+    for (args, says) in [
+        (&["--nav2-fault", "reject@1:2"][..], "--nav2-fault needs --robot-interface ros2"),
+        (&["--ros-dialect", "ros2dds"][..], "--ros-dialect needs --robot-interface ros2"),
+        (
+            &["--robot-interface", "ros2", "--agents", "2", "--nav2-fault", "abort@1:2:5"][..],
+            "no robot 5 in a fleet of 2",
+        ),
+        (&["--robot-interface", "ros2", "--nav2-fault", "explode@1:2"][..], "unknown fault \"explode\""),
+        (&["--robot-interface", "ros2", "--nav2-fault", "reject@1"][..], "expected KIND@FROM:FOR"),
+    ] {
+        let out = Command::new(bin.join("hil-sim"))
+            .arg("sil")
+            .args(["--duration", "1"])
+            .args(args)
+            .output()
+            .expect("run hil-sim");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{args:?} was accepted");
+        assert!(stderr.contains(says), "{args:?}: {stderr}");
+        assert!(!stderr.contains("panicked"), "{args:?}: {stderr}");
+    }
+}
