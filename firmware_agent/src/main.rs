@@ -33,9 +33,12 @@ const PEER_RING: usize = 256;
     version,
     about = "One robot's patrol agent: talks to its fleet over Zenoh, drives its robot, decides where to go next.",
     long_about = "One robot's patrol agent. It reads a JSON configuration (--config) and/or flags \
-                  (flags win), joins the fleet over Zenoh (key expressions magec/<fleet>/...), takes the \
-                  robot's pose and sensing from magec/<fleet>/robot/<id>/{pose,sense}, publishes goals on \
-                  magec/<fleet>/robot/<id>/goal, and runs until SIGTERM or Ctrl-C."
+                  (flags win), joins the fleet over Zenoh (key expressions magec/<fleet>/...), drives its \
+                  robot and runs until SIGTERM or Ctrl-C. With robot.interface = \"magec\" (the default) it \
+                  takes the robot's pose and sensing from magec/<fleet>/robot/<id>/{pose,sense} and publishes \
+                  goals on magec/<fleet>/robot/<id>/goal; with \"ros2\" it drives a ROS 2 robot's Nav2 \
+                  (navigate_to_pose, pose from TF) over a second Zenoh session to the robot's own router, \
+                  rmw_zenoh or zenoh-bridge-ros2dds (docs/ros2.md)."
 )]
 struct Cli {
     /// JSON configuration file; every flag below overrides the field of the same name.
