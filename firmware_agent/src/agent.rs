@@ -1342,6 +1342,54 @@ mod tests {
     }
 
     #[test]
+    fn a_ros2_robot_arrives_once_nav2_confirms_and_decides_again_after_giving_up() {
+        let config: AgentConfig = serde_json::from_str(&format!(
+            r#"{{"fleet": 1, "agent": 0, "fleet_size": 2, "map": "cumberland", "fleet_key": "{KEY_HEX}",
+                "strategy": "cyclic", "clock": "sim", "obs_radius_m": 40.0,
+                "robot": {{"interface": "ros2", "namespace": "/robot1"}}}}"#
+        ))
+        .unwrap();
+        let mut a = Agent::new(config.setup().unwrap()).unwrap();
+        let target = |a: &Agent| a.robot_target().map(|t| t.node);
+        let clock = |a: &mut Agent, k: u32| {
+            let t = f64::from(k);
+            a.on_clock_frame(&frame(MONITOR_ID, k, t, Body::Clock { time_s: t }));
+        };
+        clock(&mut a, 1);
+        // Started on node 0: it decides there at once, and heads on.
+        let p0 = a.map.position(0);
+        assert!(matches!(a.on_robot_pose(p0.x, p0.y), Some(Notice::Started { node: 0, .. })));
+        assert_eq!(a.counters().decisions, 1);
+        let t1 = target(&a).unwrap();
+        assert_ne!(t1, 0);
+        // At the node, but Nav2 has not said SUCCEEDED: no arrival.
+        clock(&mut a, 20);
+        let p1 = a.map.position(t1);
+        assert_eq!(a.on_robot_pose(p1.x, p1.y), None);
+        assert_eq!(a.counters().decisions, 1);
+        // SUCCEEDED for another node changes nothing; for this one, with the
+        // pose there, it arrives.
+        assert_eq!(a.confirm_arrival(t1.wrapping_add(1)), None);
+        assert!(matches!(a.confirm_arrival(t1), Some(Notice::Decided { node, .. }) if node == t1));
+        assert_eq!(a.counters().decisions, 2);
+        // SUCCEEDED while the pose is still away: the pose completes it.
+        let t2 = target(&a).unwrap();
+        clock(&mut a, 40);
+        assert_eq!(a.confirm_arrival(t2), None);
+        let p2 = a.map.position(t2);
+        assert!(matches!(a.on_robot_pose(p2.x, p2.y), Some(Notice::Decided { node, .. }) if node == t2));
+        // Nav2 gave up on the next one: the strategy decides again where
+        // the robot last arrived, without a visit.
+        assert!(target(&a).is_some());
+        let seen = a.belief.last_visit(t2);
+        clock(&mut a, 60);
+        assert!(matches!(a.on_goal_given_up(), Some(Notice::Decided { node, .. }) if node == t2));
+        assert_eq!(a.belief.last_visit(t2), seen);
+        assert_eq!(a.counters().decisions, 4);
+        assert!(target(&a).is_some());
+    }
+
+    #[test]
     fn alone_and_deaf_it_still_patrols() {
         let mut a = agent("magec", 0.0);
         for p in 1..6 {
