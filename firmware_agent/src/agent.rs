@@ -1358,7 +1358,10 @@ mod tests {
         clock(&mut a, 1);
         // Started on node 0: it decides there at once, and heads on.
         let p0 = a.map.position(0);
-        assert!(matches!(a.on_robot_pose(p0.x, p0.y), Some(Notice::Started { node: 0, .. })));
+        assert!(matches!(
+            a.on_robot_pose(p0.x, p0.y),
+            Some(Notice::Started { node: 0, .. })
+        ));
         assert_eq!(a.counters().decisions, 1);
         let t1 = target(&a).unwrap();
         assert_ne!(t1, 0);
@@ -1377,7 +1380,9 @@ mod tests {
         clock(&mut a, 40);
         assert_eq!(a.confirm_arrival(t2), None);
         let p2 = a.map.position(t2);
-        assert!(matches!(a.on_robot_pose(p2.x, p2.y), Some(Notice::Decided { node, .. }) if node == t2));
+        assert!(
+            matches!(a.on_robot_pose(p2.x, p2.y), Some(Notice::Decided { node, .. }) if node == t2)
+        );
         // Nav2 gave up on the next one: the strategy decides again where
         // the robot last arrived, without a visit.
         assert!(target(&a).is_some());

@@ -176,7 +176,10 @@ mod tests {
             InformationModel::for_strategy(StrategyKind::Ahpa),
             InformationModel::REFERENCE
         );
-        assert_eq!(InformationModel::ONBOARD.label(), "digests 10 s, liveliness");
+        assert_eq!(
+            InformationModel::ONBOARD.label(),
+            "digests 10 s, liveliness"
+        );
         assert_eq!(LossNotices::parse("monitor"), Some(LossNotices::Monitor));
         assert_eq!(LossNotices::parse("radio"), None);
     }

@@ -14,8 +14,8 @@
 pub mod agent;
 pub mod belief;
 pub mod boot;
-pub mod inform;
 pub mod config;
+pub mod inform;
 pub mod link;
 pub mod loss;
 pub mod map;

@@ -20,7 +20,10 @@ fn documented(marker: &str) -> String {
         .find(marker)
         .unwrap_or_else(|| panic!("docs/ros2.md has no {marker}"));
     let rest = &ROS2_MD[at..];
-    let start = rest.find("```json\n").expect("a json block after the marker") + 8;
+    let start = rest
+        .find("```json\n")
+        .expect("a json block after the marker")
+        + 8;
     let end = rest[start..].find("```").expect("the block's end");
     rest[start..start + end].to_owned()
 }
@@ -67,10 +70,26 @@ fn bad_robot_settings_name_the_field() {
         ("retry_delay_s", "-1", "robot.retry_delay_s"),
         ("amcl_pose_topic", r#""amcl pose""#, "robot.amcl_pose_topic"),
         ("goal_retries", "1000", "robot.goal_retries"),
-        ("frames", r#"{"map": "map", "odom": "map", "base": "base_link"}"#, "robot.frames"),
-        ("frames", r#"{"map": "map", "odom": "odom", "base": "map"}"#, "robot.frames"),
-        ("frames", r#"{"map": "", "odom": "odom", "base": "base_link"}"#, "robot.frames.map"),
-        ("frames", r#"{"map": "map", "odom": "od om", "base": "base_link"}"#, "robot.frames.odom"),
+        (
+            "frames",
+            r#"{"map": "map", "odom": "map", "base": "base_link"}"#,
+            "robot.frames",
+        ),
+        (
+            "frames",
+            r#"{"map": "map", "odom": "odom", "base": "map"}"#,
+            "robot.frames",
+        ),
+        (
+            "frames",
+            r#"{"map": "", "odom": "odom", "base": "base_link"}"#,
+            "robot.frames.map",
+        ),
+        (
+            "frames",
+            r#"{"map": "map", "odom": "od om", "base": "base_link"}"#,
+            "robot.frames.odom",
+        ),
     ];
     for (key, value, name) in cases {
         let mut doc: serde_json::Value = serde_json::from_str(&base).unwrap();
@@ -89,7 +108,13 @@ fn bad_robot_settings_name_the_field() {
     doc["robot"]["behavior_tree"] = "x".repeat(1025).into();
     let c: AgentConfig = serde_json::from_value(doc).unwrap();
     assert!(
-        matches!(c.check(), Err(ConfigError::Field { field: "robot.behavior_tree", .. })),
+        matches!(
+            c.check(),
+            Err(ConfigError::Field {
+                field: "robot.behavior_tree",
+                ..
+            })
+        ),
         "{:?}",
         c.check()
     );
@@ -111,7 +136,9 @@ fn bad_robot_settings_name_the_field() {
     ] {
         let mut doc: serde_json::Value = serde_json::from_str(&base).unwrap();
         doc["robot"] = serde_json::from_str(bad).unwrap();
-        let e = serde_json::from_value::<AgentConfig>(doc).unwrap_err().to_string();
+        let e = serde_json::from_value::<AgentConfig>(doc)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains(word), "{bad}: {e}");
     }
 }
@@ -122,8 +149,10 @@ fn an_opened_interface_shows_the_agent_in_the_robots_ros_graph() {
     let port = 27_000 + (std::process::id() % 2000) as u16;
     let mut c = zenoh::Config::default();
     c.insert_json5("mode", "\"router\"").unwrap();
-    c.insert_json5("listen/endpoints", &format!("[\"tcp/127.0.0.1:{port}\"]")).unwrap();
-    c.insert_json5("scouting/multicast/enabled", "false").unwrap();
+    c.insert_json5("listen/endpoints", &format!("[\"tcp/127.0.0.1:{port}\"]"))
+        .unwrap();
+    c.insert_json5("scouting/multicast/enabled", "false")
+        .unwrap();
     let router = zenoh::open(c).wait().unwrap();
 
     let settings = Ros2Settings {
@@ -135,7 +164,10 @@ fn an_opened_interface_shows_the_agent_in_the_robots_ros_graph() {
     let ours = robot.token_keys().to_vec();
     assert_eq!(ours.len(), 8, "{ours:#?}");
     let zid = ours[0].split('/').nth(2).unwrap().to_owned();
-    assert_eq!(ours[0], format!("@ros2_lv/0/{zid}/0/0/NN/%/%robot1/magec_agent"));
+    assert_eq!(
+        ours[0],
+        format!("@ros2_lv/0/{zid}/0/0/NN/%/%robot1/magec_agent")
+    );
     let send_goal = format!(
         "@ros2_lv/0/{zid}/0/5/SC/%/%robot1/magec_agent/%robot1%navigate_to_pose%_action%send_goal/\
          nav2_msgs::action::dds_::NavigateToPose_SendGoal_/{}/::,10:,:,:,,",

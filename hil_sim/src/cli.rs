@@ -70,7 +70,9 @@ fn parse_digests(s: &str) -> Result<Digests, String> {
     }
     match s.parse::<f64>() {
         Ok(v) if v.is_finite() && v > 0.0 => Ok(Digests(Some(v))),
-        _ => Err(format!("expected a period in seconds > 0 or `off`, got {s:?}")),
+        _ => Err(format!(
+            "expected a period in seconds > 0 or `off`, got {s:?}"
+        )),
     }
 }
 

@@ -261,8 +261,7 @@ fn sil(a: SilArgs) -> Result<(), String> {
                     f.robot.unwrap_or_default(),
                     f.robot.unwrap_or_default(),
                     scenario.agents
-                )
-                .into());
+                ));
             }
             cfg.ros2 = Some(sil::nav2::Ros2Plan {
                 dialect: match a.ros_dialect.unwrap_or(RosDialect::RmwZenoh) {

@@ -23,8 +23,23 @@ fn sil(name: &str, port: u16, args: &[&str]) -> Value {
     let out = run_json(
         Command::new(bin.join("hil-sim"))
             .arg("sil")
-            .args(["--strategy", "cyclic", "--agents", "2", "--seed", "0", "--speedup", "20"])
-            .args(["--robot-interface", "ros2", "--base-port", &port.to_string(), "--json"])
+            .args([
+                "--strategy",
+                "cyclic",
+                "--agents",
+                "2",
+                "--seed",
+                "0",
+                "--speedup",
+                "20",
+            ])
+            .args([
+                "--robot-interface",
+                "ros2",
+                "--base-port",
+                &port.to_string(),
+                "--json",
+            ])
             .args(args)
             .arg("--agent-bin")
             .arg(bin.join("firmware-agent"))
@@ -89,14 +104,22 @@ fn nav2_faults_are_counted_named_and_survived() {
             .filter_map(Value::as_str)
             .collect();
         for (fault, counter) in expected {
-            assert!(robot[counter].as_u64().unwrap() > 0, "{fault}: {counter} not counted: {robot:#}");
-            assert!(logged.contains(&counter), "{fault}: {counter} not logged: {logged:?}");
+            assert!(
+                robot[counter].as_u64().unwrap() > 0,
+                "{fault}: {counter} not counted: {robot:#}"
+            );
+            assert!(
+                logged.contains(&counter),
+                "{fault}: {counter} not logged: {logged:?}"
+            );
         }
         // The router going away: the server's token vanished, or the
         // queries found nobody, or a result was lost with it.
         let router = ["server_lost", "no_response", "results_lost"];
         assert!(
-            router.iter().any(|c| robot[c].as_u64().unwrap() > 0 && logged.contains(c)),
+            router
+                .iter()
+                .any(|c| robot[c].as_u64().unwrap() > 0 && logged.contains(c)),
             "router-down left no trace: {robot:#}"
         );
         // The late result was taken from the pose and its goal cancelled.
@@ -107,20 +130,31 @@ fn nav2_faults_are_counted_named_and_survived() {
     // The simulated Nav2 saw the faults it injected, restarted its router,
     // and goals succeeded again after the last fault: the patrol went on.
     for r in ros2["robots"].as_array().unwrap() {
-        assert_eq!(r["injected"].as_array().unwrap().len(), faults.len(), "{r:#}");
+        assert_eq!(
+            r["injected"].as_array().unwrap().len(),
+            faults.len(),
+            "{r:#}"
+        );
         assert_eq!(r["router_restarts"], 1, "{r:#}");
         assert!(r["goals_rejected"].as_u64().unwrap() > 0, "{r:#}");
         // The late goals taken from the pose were cancelled on the robot.
         assert!(r["goals_canceled"].as_u64().unwrap() > 0, "{r:#}");
         let last = r["last_success_s"].as_f64().unwrap();
-        assert!(last > last_fault_end + 30.0, "no goal succeeded after the faults: {r:#}");
+        assert!(
+            last > last_fault_end + 30.0,
+            "no goal succeeded after the faults: {r:#}"
+        );
     }
     assert!(out["decisions"].as_u64().unwrap() > 10, "{out:#}");
 }
 
 #[test]
 fn a_dds_robot_behind_zenoh_bridge_ros2dds_patrols() {
-    let out = sil("ros2dds", port(100), &["--duration", "150", "--ros-dialect", "ros2dds"]);
+    let out = sil(
+        "ros2dds",
+        port(100),
+        &["--duration", "150", "--ros-dialect", "ros2dds"],
+    );
     healthy(&out);
     assert_eq!(out["ros2"]["dialect"], "ros2dds");
     for a in out["agents_report"].as_array().unwrap() {
@@ -130,8 +164,15 @@ fn a_dds_robot_behind_zenoh_bridge_ros2dds_patrols() {
         assert_eq!(robot["server_up"], true, "{robot:#}");
         // No fault in a clean run.
         for (name, value) in robot.as_object().unwrap() {
-            if ["goals_rejected", "goals_aborted", "no_response", "malformed", "type_hash_mismatch", "missing_attachment"]
-                .contains(&name.as_str())
+            if [
+                "goals_rejected",
+                "goals_aborted",
+                "no_response",
+                "malformed",
+                "type_hash_mismatch",
+                "missing_attachment",
+            ]
+            .contains(&name.as_str())
             {
                 assert_eq!(value, 0, "{name}: {robot:#}");
             }
@@ -144,14 +185,33 @@ fn a_dds_robot_behind_zenoh_bridge_ros2dds_patrols() {
 fn bad_ros2_options_are_refused_naming_them() {
     let bin = binaries();
     for (args, says) in [
-        (&["--nav2-fault", "reject@1:2"][..], "--nav2-fault needs --robot-interface ros2"),
-        (&["--ros-dialect", "ros2dds"][..], "--ros-dialect needs --robot-interface ros2"),
         (
-            &["--robot-interface", "ros2", "--agents", "2", "--nav2-fault", "abort@1:2:5"][..],
+            &["--nav2-fault", "reject@1:2"][..],
+            "--nav2-fault needs --robot-interface ros2",
+        ),
+        (
+            &["--ros-dialect", "ros2dds"][..],
+            "--ros-dialect needs --robot-interface ros2",
+        ),
+        (
+            &[
+                "--robot-interface",
+                "ros2",
+                "--agents",
+                "2",
+                "--nav2-fault",
+                "abort@1:2:5",
+            ][..],
             "no robot 5 in a fleet of 2",
         ),
-        (&["--robot-interface", "ros2", "--nav2-fault", "explode@1:2"][..], "unknown fault \"explode\""),
-        (&["--robot-interface", "ros2", "--nav2-fault", "reject@1"][..], "expected KIND@FROM:FOR"),
+        (
+            &["--robot-interface", "ros2", "--nav2-fault", "explode@1:2"][..],
+            "unknown fault \"explode\"",
+        ),
+        (
+            &["--robot-interface", "ros2", "--nav2-fault", "reject@1"][..],
+            "expected KIND@FROM:FOR",
+        ),
     ] {
         let out = Command::new(bin.join("hil-sim"))
             .arg("sil")

@@ -338,8 +338,10 @@ pub fn office(p: &OfficeParams, seed: u64) -> Result<Map, StructureError> {
     };
     // Grow corridors from a node: along +/- the direction until blocked or
     // long enough; each new node may get a room.
-    let mut tips: Vec<(usize, Vector2<f32>, bool)> =
-        vec![(0, Vector2::new(1.0, 0.0), true), (0, Vector2::new(-1.0, 0.0), true)];
+    let mut tips: Vec<(usize, Vector2<f32>, bool)> = vec![
+        (0, Vector2::new(1.0, 0.0), true),
+        (0, Vector2::new(-1.0, 0.0), true),
+    ];
     let mut stalls = 0;
     while positions.len() < n && stalls < 1000 {
         let Some(&(from, dir, horizontal)) = tips.get(rng.random_range(0..tips.len().max(1)))

@@ -28,6 +28,9 @@ use crate::agent::{Agent, Notice};
 
 /// `robot` in the agent's configuration: `{"interface": "magec"}` (the
 /// default) or `{"interface": "ros2", ...}` with [`ros2::Ros2Settings`].
+// Parsed once at start and never moved in a hot path: boxing the larger
+// variant would buy nothing.
+#[allow(clippy::large_enum_variant)]
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "interface", rename_all = "snake_case", deny_unknown_fields)]
 pub enum RobotSettings {

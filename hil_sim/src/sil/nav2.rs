@@ -31,7 +31,9 @@ use std::sync::{Arc, Mutex};
 
 use firmware_agent::robot::ros2::msgs::{self, GoalStatus, Quat, Stamped, Time, Uuid, status};
 use firmware_agent::robot::ros2::pose::Pose2;
-use firmware_agent::robot::ros2::wire::{self, Attachment, Dialect, Distro, EntityKind, Qos, RosType};
+use firmware_agent::robot::ros2::wire::{
+    self, Attachment, Dialect, Distro, EntityKind, Qos, RosType,
+};
 use nalgebra::Point2;
 use proto::AgentId;
 use serde::Serialize;
@@ -55,7 +57,8 @@ pub const SLOW_RESULT_S: f64 = 20.0;
 
 /// The type hash the server uses during a `wrong-hash` fault (another
 /// distribution's or nav2 version's, as far as the agent can tell).
-pub const WRONG_HASH: &str = "RIHS01_00000000000000000000000000000000000000000000000000000000deadbeef";
+pub const WRONG_HASH: &str =
+    "RIHS01_00000000000000000000000000000000000000000000000000000000deadbeef";
 
 /// The localiser's `map → odom` offset the harness publishes: not the
 /// identity, so the agent really composes the two transforms.
@@ -127,7 +130,9 @@ impl ServerState {
 
     /// Ends goal `i` with `s`, answering its waiting get_result queries.
     fn finish(&mut self, i: usize, s: i8) {
-        let Some(g) = self.goals.get_mut(i) else { return };
+        let Some(g) = self.goals.get_mut(i) else {
+            return;
+        };
         if status::is_terminal(g.status) {
             return;
         }
@@ -354,11 +359,7 @@ pub fn namespace(i: AgentId) -> String {
 
 impl Nav2Sim {
     /// Starts robot `robot`'s router on `tcp/127.0.0.1:port`.
-    pub fn start(
-        robot: AgentId,
-        port: u16,
-        plan: &Ros2Plan,
-    ) -> Result<Nav2Sim, String> {
+    pub fn start(robot: AgentId, port: u16, plan: &Ros2Plan) -> Result<Nav2Sim, String> {
         let state = Arc::new(Mutex::new(ServerState {
             dialect: plan.dialect,
             goals: Vec::new(),
@@ -415,7 +416,8 @@ impl Nav2Sim {
             ("connect/endpoints", "[]"),
             ("scouting/multicast/enabled", "false"),
         ] {
-            c.insert_json5(k, v).map_err(|e| format!("router config {k}: {e}"))?;
+            c.insert_json5(k, v)
+                .map_err(|e| format!("router config {k}: {e}"))?;
         }
         let session = zenoh::open(c)
             .wait()
@@ -426,7 +428,11 @@ impl Nav2Sim {
         type Handler = fn(&mut ServerState, Query);
         let services: [(&str, RosType, Handler); 3] = [
             ("send_goal", wire::NAV_SEND_GOAL, ServerState::on_send_goal),
-            ("get_result", wire::NAV_GET_RESULT, ServerState::on_get_result),
+            (
+                "get_result",
+                wire::NAV_GET_RESULT,
+                ServerState::on_get_result,
+            ),
             ("cancel_goal", wire::CANCEL_GOAL, ServerState::on_cancel),
         ];
         for (name, t, handler) in services {
@@ -469,10 +475,30 @@ impl Nav2Sim {
                 };
                 let keys = [
                     token(0, EntityKind::Node, None),
-                    token(2, EntityKind::Service, Some((&service("get_result"), &wire::NAV_GET_RESULT, Qos::DEFAULT_10))),
-                    token(3, EntityKind::Service, Some((&service("cancel_goal"), &wire::CANCEL_GOAL, Qos::DEFAULT_10))),
-                    token(4, EntityKind::Publisher, Some((&service("feedback"), &wire::NAV_FEEDBACK, Qos::DEFAULT_10))),
-                    token(5, EntityKind::Publisher, Some((&service("status"), &wire::GOAL_STATUS_ARRAY, status_qos))),
+                    token(
+                        2,
+                        EntityKind::Service,
+                        Some((
+                            &service("get_result"),
+                            &wire::NAV_GET_RESULT,
+                            Qos::DEFAULT_10,
+                        )),
+                    ),
+                    token(
+                        3,
+                        EntityKind::Service,
+                        Some((&service("cancel_goal"), &wire::CANCEL_GOAL, Qos::DEFAULT_10)),
+                    ),
+                    token(
+                        4,
+                        EntityKind::Publisher,
+                        Some((&service("feedback"), &wire::NAV_FEEDBACK, Qos::DEFAULT_10)),
+                    ),
+                    token(
+                        5,
+                        EntityKind::Publisher,
+                        Some((&service("status"), &wire::GOAL_STATUS_ARRAY, status_qos)),
+                    ),
                 ];
                 self.gid = wire::gid(&keys[0]);
                 for k in keys {
@@ -484,7 +510,11 @@ impl Nav2Sim {
                             .map_err(|e| format!("token {k}: {e}"))?,
                     );
                 }
-                let sg = token(1, EntityKind::Service, Some((&service("send_goal"), &wire::NAV_SEND_GOAL, Qos::DEFAULT_10)));
+                let sg = token(
+                    1,
+                    EntityKind::Service,
+                    Some((&service("send_goal"), &wire::NAV_SEND_GOAL, Qos::DEFAULT_10)),
+                );
                 Some(
                     session
                         .liveliness()
@@ -638,7 +668,12 @@ impl Nav2Sim {
 
     /// Goal progress: ends the executing goal (reached, or aborted by the
     /// fault), and says what to publish.
-    fn progress(&mut self, t: f64, a: Active, reached: impl Fn(Point2<f32>) -> bool) -> Option<Outgoing> {
+    fn progress(
+        &mut self,
+        t: f64,
+        a: Active,
+        reached: impl Fn(Point2<f32>) -> bool,
+    ) -> Option<Outgoing> {
         let Ok(mut s) = self.state.lock() else {
             return None;
         };
@@ -686,7 +721,14 @@ impl Nav2Sim {
 
     /// TF, odometry, AMCL's pose, the action's status and feedback, at
     /// their usual rates.
-    fn publish(&mut self, t: f64, a: Active, out: &Outgoing, measured: (Point2<f32>, f32), pose_due: bool) {
+    fn publish(
+        &mut self,
+        t: f64,
+        a: Active,
+        out: &Outgoing,
+        measured: (Point2<f32>, f32),
+        pose_due: bool,
+    ) {
         let Some(d) = self.declared.as_ref() else {
             return;
         };
@@ -697,7 +739,14 @@ impl Nav2Sim {
         if let Some(st) = &out.statuses {
             self.last_status_s = t;
             if let Ok(b) = msgs::write_status_array(&mut buf, st) {
-                self.put(d, &self.fq("navigate_to_pose/_action/status"), &wire::GOAL_STATUS_ARRAY, b, a, seq);
+                self.put(
+                    d,
+                    &self.fq("navigate_to_pose/_action/status"),
+                    &wire::GOAL_STATUS_ARRAY,
+                    b,
+                    a,
+                    seq,
+                );
             }
         }
         let (p, heading) = measured;
@@ -738,8 +787,17 @@ impl Nav2Sim {
             let mut cov = [0.0; 36];
             cov[0] = 0.05;
             cov[7] = 0.05;
-            if let Ok(b) = msgs::write_pose_with_covariance(&mut buf, &stamped("map", "", &map_base), &cov) {
-                self.put(d, &self.fq("amcl_pose"), &wire::POSE_WITH_COVARIANCE_STAMPED, b, a, seq);
+            if let Ok(b) =
+                msgs::write_pose_with_covariance(&mut buf, &stamped("map", "", &map_base), &cov)
+            {
+                self.put(
+                    d,
+                    &self.fq("amcl_pose"),
+                    &wire::POSE_WITH_COVARIANCE_STAMPED,
+                    b,
+                    a,
+                    seq,
+                );
             }
         }
         if let Some(id) = feedback_goal
@@ -748,8 +806,23 @@ impl Nav2Sim {
             self.last_feedback_s = t;
             let remaining = target.map_or(0.0, |g| nalgebra::distance(&g, &p));
             let current = stamped("map", "", &map_base);
-            if let Ok(b) = msgs::write_feedback(&mut buf, &id, &current, stamp, Time::default(), 0, remaining) {
-                self.put(d, &self.fq("navigate_to_pose/_action/feedback"), &wire::NAV_FEEDBACK, b, a, seq);
+            if let Ok(b) = msgs::write_feedback(
+                &mut buf,
+                &id,
+                &current,
+                stamp,
+                Time::default(),
+                0,
+                remaining,
+            ) {
+                self.put(
+                    d,
+                    &self.fq("navigate_to_pose/_action/feedback"),
+                    &wire::NAV_FEEDBACK,
+                    b,
+                    a,
+                    seq,
+                );
             }
         }
     }
@@ -759,14 +832,23 @@ impl Nav2Sim {
             (Nav2FaultKind::Reject, before.reject, now.reject),
             (Nav2FaultKind::Abort, before.abort, now.abort),
             (Nav2FaultKind::SlowResult, before.slow, now.slow),
-            (Nav2FaultKind::NoAttachment, before.no_attachment, now.no_attachment),
+            (
+                Nav2FaultKind::NoAttachment,
+                before.no_attachment,
+                now.no_attachment,
+            ),
             (Nav2FaultKind::WrongHash, before.wrong_hash, now.wrong_hash),
-            (Nav2FaultKind::RouterDown, before.router_down, now.router_down),
+            (
+                Nav2FaultKind::RouterDown,
+                before.router_down,
+                now.router_down,
+            ),
         ];
         for (kind, was, is) in pairs {
             if is && !was {
                 self.injected.push((kind, t, None));
-            } else if was && !is
+            } else if was
+                && !is
                 && let Some(last) = self.injected.iter_mut().rev().find(|f| f.0 == kind)
             {
                 last.2 = Some(t);

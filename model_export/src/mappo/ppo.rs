@@ -111,7 +111,10 @@ impl PpoConfig {
             (pos(self.adam_eps as f64), "adam_eps must be positive"),
             (pos(self.actor_lr), "actor_lr must be positive"),
             (pos(self.critic_lr), "critic_lr must be positive"),
-            ((1..=64).contains(&self.threads), "threads must be in 1..=64"),
+            (
+                (1..=64).contains(&self.threads),
+                "threads must be in 1..=64",
+            ),
         ];
         match checks.iter().find(|(ok, _)| !ok) {
             Some((_, problem)) => Err(format!("ppo: {problem}")),

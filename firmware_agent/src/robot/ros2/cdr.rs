@@ -167,7 +167,10 @@ impl<'a> CdrReader<'a> {
     }
 
     fn take(&mut self, n: usize) -> Result<&'a [u8], CdrError> {
-        let end = self.pos.checked_add(n).ok_or(CdrError::Truncated(self.pos))?;
+        let end = self
+            .pos
+            .checked_add(n)
+            .ok_or(CdrError::Truncated(self.pos))?;
         let s = self
             .data
             .get(self.pos..end)

@@ -151,8 +151,7 @@ impl Shared {
 
     /// A topic sample: its key's hash chunk must be ours (rmw_zenoh).
     pub(super) fn on_topic(&self, stream: Stream, hash: &'static str, sample: &Sample) {
-        if self.dialect == Dialect::RmwZenoh
-            && wire::last_chunk(sample.key_expr().as_str()) != hash
+        if self.dialect == Dialect::RmwZenoh && wire::last_chunk(sample.key_expr().as_str()) != hash
         {
             bump(&self.type_hash_mismatch);
             return;
@@ -186,7 +185,9 @@ impl Shared {
             self.servers_alive.fetch_add(1, Ordering::Relaxed)
         } else {
             self.servers_alive
-                .fetch_update(Ordering::Relaxed, Ordering::Relaxed, |v| Some(v.saturating_sub(1)))
+                .fetch_update(Ordering::Relaxed, Ordering::Relaxed, |v| {
+                    Some(v.saturating_sub(1))
+                })
                 .unwrap_or(0)
         };
         // Report transitions only: none → some, some → none.

@@ -133,14 +133,16 @@ impl Ros2Robot {
         tolerance_m: f32,
         owner: Thread,
     ) -> Result<Ros2Robot, RobotError> {
-        settings.check().map_err(|(setting, problem)| RobotError::Config {
-            setting: setting.to_owned(),
-            problem,
-        })?;
+        settings
+            .check()
+            .map_err(|(setting, problem)| RobotError::Config {
+                setting: setting.to_owned(),
+                problem,
+            })?;
         let s = settings;
         let mut c = zenoh::Config::default();
-        let connect = serde_json::to_string(&[&s.router])
-            .map_err(|e| RobotError::Zenoh(e.to_string()))?;
+        let connect =
+            serde_json::to_string(&[&s.router]).map_err(|e| RobotError::Zenoh(e.to_string()))?;
         for (key, value) in [
             ("mode", "\"peer\""),
             ("connect/endpoints", connect.as_str()),
@@ -235,8 +237,18 @@ impl Ros2Robot {
                 wire::POSE_WITH_COVARIANCE_STAMPED,
                 1,
             ),
-            (Stream::Feedback, service("feedback"), wire::NAV_FEEDBACK, 10),
-            (Stream::Status, service("status"), wire::GOAL_STATUS_ARRAY, 1),
+            (
+                Stream::Feedback,
+                service("feedback"),
+                wire::NAV_FEEDBACK,
+                10,
+            ),
+            (
+                Stream::Status,
+                service("status"),
+                wire::GOAL_STATUS_ARRAY,
+                1,
+            ),
         ];
         let subscribers = Self::subscribe(s, session, &shared, &topics)?;
 
@@ -293,13 +305,13 @@ impl Ros2Robot {
 
         let mut tokens = Vec::new();
         if s.dialect == Dialect::RmwZenoh {
-            for key in token_keys.iter().cloned() {
+            for key in &token_keys {
                 tokens.push(
                     session
                         .liveliness()
                         .declare_token(owned(key.clone())?)
                         .wait()
-                        .map_err(zerr("liveliness token", &key))?,
+                        .map_err(zerr("liveliness token", key))?,
                 );
             }
         } else {
@@ -482,7 +494,12 @@ impl Ros2Robot {
                     if let Some((code, msg)) = error
                         && code != 0
                     {
-                        tracing::warn!(event = "nav2_result", status, error_code = code, error_msg = msg);
+                        tracing::warn!(
+                            event = "nav2_result",
+                            status,
+                            error_code = code,
+                            error_msg = msg
+                        );
                     }
                     self.nav
                         .on_event(Event::ResultReply { query, status }, wall, fleet)
@@ -501,7 +518,13 @@ impl Ros2Robot {
                 }
             }
             Kind::Server { up } => {
-                tracing::info!(event = if up { "nav2_server_up" } else { "nav2_server_down" });
+                tracing::info!(
+                    event = if up {
+                        "nav2_server_up"
+                    } else {
+                        "nav2_server_down"
+                    }
+                );
                 self.nav.on_event(Event::Server { up }, wall, fleet)
             }
         }
@@ -536,7 +559,12 @@ impl Ros2Robot {
             // the last line.
             if *value > self.logged[i] && wall - self.logged_at[i] >= LOG_EVERY_S {
                 let new = *value - self.logged[i];
-                tracing::warn!(event = "robot_fault", condition = *name, count = *value, new);
+                tracing::warn!(
+                    event = "robot_fault",
+                    condition = *name,
+                    count = *value,
+                    new
+                );
                 self.logged[i] = *value;
                 self.logged_at[i] = wall;
             }
@@ -590,7 +618,9 @@ impl Robot for Ros2Robot {
             }
         });
         let mut commands = heapless::Vec::new();
-        let outcome = self.nav.step(desired, here, wall, agent.now(), &mut commands);
+        let outcome = self
+            .nav
+            .step(desired, here, wall, agent.now(), &mut commands);
         for c in commands {
             self.execute(c);
         }

@@ -112,10 +112,10 @@ pub mod status {
 }
 
 /// Writes `body` as one CDR message into `buf`.
-fn message<'b>(
-    buf: &'b mut [u8],
+fn message(
+    buf: &mut [u8],
     body: impl FnOnce(&mut CdrWriter) -> Result<(), CdrError>,
-) -> Result<&'b [u8], CdrError> {
+) -> Result<&[u8], CdrError> {
     let mut w = CdrWriter::new(buf)?;
     body(&mut w)?;
     Ok(w.finish())
@@ -247,10 +247,14 @@ pub fn write_get_result_response<'b>(
     })
 }
 
+/// A goal's end: its status, and Nav2's error code and message when the
+/// result carries them.
+pub type GoalEnd<'a> = (i8, Option<(u16, &'a str)>);
+
 /// Reads a `NavigateToPose_GetResult_Response`: the status, and Jazzy's
 /// error code and message when the result has them (Humble's result is
 /// empty: `None`).
-pub fn read_get_result_response(data: &[u8]) -> Result<(i8, Option<(u16, &str)>), CdrError> {
+pub fn read_get_result_response(data: &[u8]) -> Result<GoalEnd<'_>, CdrError> {
     let mut r = CdrReader::new(data)?;
     let status = r.i8()?;
     let mut rest = r.clone();
@@ -471,7 +475,13 @@ mod tests {
         for yaw in [-3.0, -1.0, 0.0, 0.5, 3.1] {
             assert!((Quat::from_yaw(yaw).yaw() - yaw).abs() < 1e-12);
         }
-        assert_eq!(Time::from_secs(12.25), Time { sec: 12, nanosec: 250_000_000 });
+        assert_eq!(
+            Time::from_secs(12.25),
+            Time {
+                sec: 12,
+                nanosec: 250_000_000
+            }
+        );
         assert_eq!(Time::from_secs(f64::NAN), Time::default());
     }
 
@@ -487,7 +497,9 @@ mod tests {
             z: 0.0,
             q: Quat::from_yaw(0.0),
         };
-        let full = write_send_goal_request(&mut buf, &[7; 16], &p, "").unwrap().to_vec();
+        let full = write_send_goal_request(&mut buf, &[7; 16], &p, "")
+            .unwrap()
+            .to_vec();
         for cut in 0..full.len() {
             assert!(read_send_goal_request(&full[..cut]).is_err(), "{cut}");
         }

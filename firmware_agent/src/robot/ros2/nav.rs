@@ -62,15 +62,29 @@ pub enum Command {
 /// What the transport reports.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Event {
-    SendGoalReply { query: u32, accepted: bool },
-    ResultReply { query: u32, status: i8 },
+    SendGoalReply {
+        query: u32,
+        accepted: bool,
+    },
+    ResultReply {
+        query: u32,
+        status: i8,
+    },
     /// A query ended; `replied`: whether a reply had been received.
-    QueryDone { query: u32, replied: bool },
+    QueryDone {
+        query: u32,
+        replied: bool,
+    },
     /// The action server's send_goal service (with our type hash) appeared
     /// or vanished.
-    Server { up: bool },
+    Server {
+        up: bool,
+    },
     /// An entry of the status topic.
-    Status { goal_id: Uuid, status: i8 },
+    Status {
+        goal_id: Uuid,
+        status: i8,
+    },
 }
 
 /// What the agent must hear.
@@ -135,13 +149,21 @@ pub struct NavCounters {
 enum Phase {
     /// Waiting to be sent (first time, or after a failed attempt).
     Idle,
-    Sending { query: u32, sent_wall: f64 },
-    Active { query: u32 },
+    Sending {
+        query: u32,
+        sent_wall: f64,
+    },
+    Active {
+        query: u32,
+    },
     /// Reached (Nav2's SUCCEEDED, or taken from the pose): the agent may
     /// arrive. `running`: the get_result query of a goal taken as arrived
     /// without its result, still running on the robot (cancelled when the
     /// target changes).
-    Succeeded { at: f64, running: Option<u32> },
+    Succeeded {
+        at: f64,
+        running: Option<u32>,
+    },
 }
 
 #[derive(Clone, Copy, Debug)]
@@ -354,7 +376,12 @@ impl NavClient {
         {
             if matches!(
                 g.phase,
-                Phase::Sending { .. } | Phase::Active { .. } | Phase::Succeeded { running: Some(_), .. }
+                Phase::Sending { .. }
+                    | Phase::Active { .. }
+                    | Phase::Succeeded {
+                        running: Some(_),
+                        ..
+                    }
             ) {
                 self.counters.goals_canceled += 1;
                 let _ = out.push(Command::Cancel { goal_id: g.goal_id });
@@ -373,9 +400,8 @@ impl NavClient {
             });
         }
         let limits = self.limits;
-        let near = pose.is_some_and(|p| {
-            nalgebra::distance(&p, &Point2::new(t.x, t.y)) <= limits.tolerance_m
-        });
+        let near = pose
+            .is_some_and(|p| nalgebra::distance(&p, &Point2::new(t.x, t.y)) <= limits.tolerance_m);
         let g = self.goal.as_mut()?;
         match g.phase {
             Phase::Idle => {
@@ -493,7 +519,14 @@ mod tests {
         let (_, out) = step(&mut c, Some(T), 0.0, 0.0);
         let (id, q) = sent(&out);
         assert_eq!(id[6] >> 4, 4, "a version-4 UUID");
-        c.on_event(Event::SendGoalReply { query: q, accepted: true }, 0.1, 0.1);
+        c.on_event(
+            Event::SendGoalReply {
+                query: q,
+                accepted: true,
+            },
+            0.1,
+            0.1,
+        );
         let (_, out) = step(&mut c, Some(T), 1.0, 0.2);
         let Some(Command::GetResult { goal_id, query }) = out.first().copied() else {
             panic!("{out:?}")
@@ -501,8 +534,18 @@ mod tests {
         assert_eq!(goal_id, id);
         // Near but no result yet: no arrival.
         assert_eq!(step(&mut c, Some(T), 10.0, 1.0).0, None);
-        c.on_event(Event::ResultReply { query, status: status::SUCCEEDED }, 2.0, 2.0);
-        assert_eq!(step(&mut c, Some(T), 10.0, 2.0).0, Some(Outcome::Reached(7)));
+        c.on_event(
+            Event::ResultReply {
+                query,
+                status: status::SUCCEEDED,
+            },
+            2.0,
+            2.0,
+        );
+        assert_eq!(
+            step(&mut c, Some(T), 10.0, 2.0).0,
+            Some(Outcome::Reached(7))
+        );
         // The agent moved on: nothing to cancel, a new goal goes out.
         let next = Target { node: 8, ..T };
         let (_, out) = step(&mut c, Some(next), 10.0, 2.1);
@@ -520,7 +563,14 @@ mod tests {
             assert_eq!(o, None);
             let (_, q) = sent(&out);
             assert_eq!(c.current(), Some((7, attempt)));
-            c.on_event(Event::SendGoalReply { query: q, accepted: false }, now, now);
+            c.on_event(
+                Event::SendGoalReply {
+                    query: q,
+                    accepted: false,
+                },
+                now,
+                now,
+            );
             // Nothing during the retry delay.
             let (_, out) = step(&mut c, Some(T), 0.0, now + 0.5);
             if attempt < 3 {
@@ -537,7 +587,14 @@ mod tests {
         let mut c = client();
         let (_, out) = step(&mut c, Some(T), 0.0, 0.0);
         let (id, q) = sent(&out);
-        c.on_event(Event::SendGoalReply { query: q, accepted: true }, 0.1, 0.1);
+        c.on_event(
+            Event::SendGoalReply {
+                query: q,
+                accepted: true,
+            },
+            0.1,
+            0.1,
+        );
         let (_, _) = step(&mut c, Some(T), 1.0, 0.2);
         let (_, out) = step(&mut c, Some(Target { node: 9, ..T }), 1.0, 0.3);
         assert_eq!(out.first(), Some(&Command::Cancel { goal_id: id }));
@@ -550,15 +607,29 @@ mod tests {
         let mut c = client();
         let (_, out) = step(&mut c, Some(T), 0.0, 0.0);
         let (id, q) = sent(&out);
-        c.on_event(Event::SendGoalReply { query: q, accepted: true }, 0.0, 0.0);
+        c.on_event(
+            Event::SendGoalReply {
+                query: q,
+                accepted: true,
+            },
+            0.0,
+            0.0,
+        );
         assert_eq!(step(&mut c, Some(T), 10.0, 1.0).0, None);
         assert_eq!(step(&mut c, Some(T), 10.0, 4.0).0, None);
-        assert_eq!(step(&mut c, Some(T), 10.0, 5.5).0, Some(Outcome::Reached(7)));
+        assert_eq!(
+            step(&mut c, Some(T), 10.0, 5.5).0,
+            Some(Outcome::Reached(7))
+        );
         assert_eq!(c.counters().results_late, 1);
         // The agent moves on: the goal still running on the robot is
         // cancelled before the next one goes out.
         let (_, out) = step(&mut c, Some(Target { node: 8, ..T }), 10.0, 6.0);
-        assert_eq!(out.first(), Some(&Command::Cancel { goal_id: id }), "{out:?}");
+        assert_eq!(
+            out.first(),
+            Some(&Command::Cancel { goal_id: id }),
+            "{out:?}"
+        );
         assert!(matches!(out.get(1), Some(Command::SendGoal { target, .. }) if target.node == 8));
         assert_eq!(c.counters().goals_canceled, 1);
     }
@@ -568,15 +639,35 @@ mod tests {
         let mut c = client();
         let (_, out) = step(&mut c, Some(T), 0.0, 0.0);
         let (_, q) = sent(&out);
-        c.on_event(Event::SendGoalReply { query: q, accepted: true }, 0.0, 0.0);
+        c.on_event(
+            Event::SendGoalReply {
+                query: q,
+                accepted: true,
+            },
+            0.0,
+            0.0,
+        );
         let (_, out) = step(&mut c, Some(T), 10.0, 1.0);
         let Some(Command::GetResult { query, .. }) = out.first().copied() else {
             panic!("{out:?}")
         };
-        assert_eq!(step(&mut c, Some(T), 10.0, 5.5).0, Some(Outcome::Reached(7)));
-        c.on_event(Event::ResultReply { query, status: status::SUCCEEDED }, 6.0, 6.0);
+        assert_eq!(
+            step(&mut c, Some(T), 10.0, 5.5).0,
+            Some(Outcome::Reached(7))
+        );
+        c.on_event(
+            Event::ResultReply {
+                query,
+                status: status::SUCCEEDED,
+            },
+            6.0,
+            6.0,
+        );
         let (_, out) = step(&mut c, Some(Target { node: 8, ..T }), 10.0, 6.5);
-        assert!(matches!(out.first(), Some(Command::SendGoal { target, .. }) if target.node == 8), "{out:?}");
+        assert!(
+            matches!(out.first(), Some(Command::SendGoal { target, .. }) if target.node == 8),
+            "{out:?}"
+        );
         assert_eq!(c.counters().goals_canceled, 0);
     }
 
@@ -586,7 +677,14 @@ mod tests {
         let (_, out) = step(&mut c, Some(T), 0.0, 0.0);
         let (_, q) = sent(&out);
         // No queryable matched: the query ends without a reply.
-        c.on_event(Event::QueryDone { query: q, replied: false }, 0.1, 0.1);
+        c.on_event(
+            Event::QueryDone {
+                query: q,
+                replied: false,
+            },
+            0.1,
+            0.1,
+        );
         assert_eq!(c.counters().no_response, 1);
         let (_, out) = step(&mut c, Some(T), 0.0, 1.2);
         let (_, q) = sent(&out);
@@ -596,14 +694,27 @@ mod tests {
         let (_, out) = step(&mut c, Some(T), 0.0, 7.5);
         let (_, q3) = sent(&out);
         assert_ne!(q, q3);
-        c.on_event(Event::SendGoalReply { query: q3, accepted: true }, 7.6, 7.6);
+        c.on_event(
+            Event::SendGoalReply {
+                query: q3,
+                accepted: true,
+            },
+            7.6,
+            7.6,
+        );
         // The server vanishes: wait for it, then send again.
         c.on_event(Event::Server { up: false }, 8.0, 8.0);
         assert_eq!(c.counters().server_lost, 1);
         let (_, out) = step(&mut c, Some(T), 0.0, 20.0);
-        assert!(out.iter().all(|c| !matches!(c, Command::SendGoal { .. })), "{out:?}");
+        assert!(
+            out.iter().all(|c| !matches!(c, Command::SendGoal { .. })),
+            "{out:?}"
+        );
         c.on_event(Event::Server { up: true }, 21.0, 21.0);
         let (_, out) = step(&mut c, Some(T), 0.0, 21.0);
-        assert!(out.iter().any(|c| matches!(c, Command::SendGoal { .. })), "{out:?}");
+        assert!(
+            out.iter().any(|c| matches!(c, Command::SendGoal { .. })),
+            "{out:?}"
+        );
     }
 }

@@ -145,8 +145,13 @@ fn ros_name_problem(name: &str, empty_ok: bool) -> Option<String> {
         if token.starts_with(|c: char| c.is_ascii_digit()) {
             return Some(format!("{name:?}: token {token:?} starts with a digit"));
         }
-        if let Some(c) = token.chars().find(|c| !(c.is_ascii_alphanumeric() || *c == '_')) {
-            return Some(format!("{name:?} contains {c:?} (ROS names are letters, digits, '_' and '/')"));
+        if let Some(c) = token
+            .chars()
+            .find(|c| !(c.is_ascii_alphanumeric() || *c == '_'))
+        {
+            return Some(format!(
+                "{name:?} contains {c:?} (ROS names are letters, digits, '_' and '/')"
+            ));
         }
     }
     None
@@ -160,7 +165,10 @@ impl Ros2Settings {
         if !self.namespace.is_empty() && !self.namespace.starts_with('/') {
             return bad(
                 "robot.namespace",
-                format!("{:?} must be absolute (start with '/') or empty", self.namespace),
+                format!(
+                    "{:?} must be absolute (start with '/') or empty",
+                    self.namespace
+                ),
             );
         }
         if let Some(p) = ros_name_problem(&self.namespace, true) {
@@ -168,10 +176,18 @@ impl Ros2Settings {
         }
         // DDS's limit, which ROS keeps for every middleware.
         if self.domain_id > 232 {
-            return bad("robot.domain_id", format!("{} is outside 0..=232", self.domain_id));
+            return bad(
+                "robot.domain_id",
+                format!("{} is outside 0..=232", self.domain_id),
+            );
         }
         match self.router.parse::<zenoh::config::EndPoint>() {
-            Err(e) => return bad("robot.router", format!("{:?} is not a Zenoh endpoint: {e}", self.router)),
+            Err(e) => {
+                return bad(
+                    "robot.router",
+                    format!("{:?} is not a Zenoh endpoint: {e}", self.router),
+                );
+            }
             Ok(ep) => {
                 let proto = ep.protocol();
                 if !matches!(proto.as_str(), "tcp" | "udp") {
@@ -199,7 +215,10 @@ impl Ros2Settings {
             return bad("robot.node_name", p);
         }
         if self.node_name.contains('/') {
-            return bad("robot.node_name", format!("{:?} must be a single token", self.node_name));
+            return bad(
+                "robot.node_name",
+                format!("{:?} must be a single token", self.node_name),
+            );
         }
         for (field, frame) in [
             ("robot.frames.map", &self.frames.map),
@@ -215,10 +234,16 @@ impl Ros2Settings {
             || self.frames.odom == self.frames.base
             || self.frames.map == self.frames.base
         {
-            return bad("robot.frames", "map, odom and base frames must differ".to_owned());
+            return bad(
+                "robot.frames",
+                "map, odom and base frames must differ".to_owned(),
+            );
         }
         if self.goal_retries > 100 {
-            return bad("robot.goal_retries", format!("{} is above 100", self.goal_retries));
+            return bad(
+                "robot.goal_retries",
+                format!("{} is above 100", self.goal_retries),
+            );
         }
         for (field, v) in [
             ("robot.service_timeout_s", self.service_timeout_s),

@@ -474,6 +474,9 @@ mod tests {
         assert_eq!(qualify("/robot1", "tf"), "/robot1/tf");
         assert_eq!(qualify("", "tf"), "/tf");
         assert_eq!(qualify("/robot1", "/tf"), "/tf");
-        assert_eq!(mangle("/robot1/navigate_to_pose/_action/send_goal"), "%robot1%navigate_to_pose%_action%send_goal");
+        assert_eq!(
+            mangle("/robot1/navigate_to_pose/_action/send_goal"),
+            "%robot1%navigate_to_pose%_action%send_goal"
+        );
     }
 }

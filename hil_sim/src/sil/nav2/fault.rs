@@ -69,7 +69,10 @@ impl FromStr for Nav2Fault {
             .find(|k| k.name() == kind)
             .ok_or_else(|| {
                 let names: Vec<_> = Nav2FaultKind::ALL.iter().map(|k| k.name()).collect();
-                format!("{s:?}: unknown fault {kind:?} (one of {})", names.join(", "))
+                format!(
+                    "{s:?}: unknown fault {kind:?} (one of {})",
+                    names.join(", ")
+                )
             })?;
         let parts: Vec<&str> = rest.split(':').collect();
         let num = |p: &str, what: &str| -> Result<f64, String> {
