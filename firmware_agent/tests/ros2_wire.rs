@@ -71,8 +71,14 @@ fn tf<'a>(parent: &'a str, child: &'a str, x: f64, y: f64, o: Quat) -> Stamped<'
 }
 
 /// The samples of scripts/ros2/oracle.py (`SAMPLES`), written by this
-/// crate.
+/// crate: the action's messages, then the topics'.
 fn samples() -> Vec<(&'static str, Vec<u8>)> {
+    let mut out = action_samples();
+    out.extend(topic_samples());
+    out
+}
+
+fn action_samples() -> Vec<(&'static str, Vec<u8>)> {
     let mut out = Vec::new();
     let mut buf = [0u8; 2048];
     let mut put = |name: &'static str, bytes: &[u8]| out.push((name, bytes.to_vec()));
@@ -143,6 +149,13 @@ fn samples() -> Vec<(&'static str, Vec<u8>)> {
         "GoalStatusArray",
         msgs::write_status_array(&mut buf, &statuses).unwrap(),
     );
+    out
+}
+
+fn topic_samples() -> Vec<(&'static str, Vec<u8>)> {
+    let mut out = Vec::new();
+    let mut buf = [0u8; 2048];
+    let mut put = |name: &'static str, bytes: &[u8]| out.push((name, bytes.to_vec()));
     let transforms = [
         tf(
             "map",

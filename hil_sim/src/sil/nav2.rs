@@ -42,9 +42,11 @@ use zenoh::liveliness::LivelinessToken;
 use zenoh::query::{Query, Queryable};
 
 mod fault;
+mod server;
 
 use self::fault::Active;
 pub use self::fault::{Nav2Fault, Nav2FaultKind};
+use self::server::{ServerState, unix_ns};
 
 /// An accepted goal is aborted this long (simulated seconds) after
 /// acceptance during an `abort` fault.
@@ -94,226 +96,6 @@ pub struct Nav2Counters {
     pub router_restarts: u64,
 }
 
-#[derive(Clone, Copy, Debug)]
-struct GoalRec {
-    id: Uuid,
-    x: f32,
-    y: f32,
-    status: i8,
-    stamp: Time,
-    accepted_s: f64,
-    /// When the robot reached it (a slow result is held from then).
-    reached_s: Option<f64>,
-}
-
-/// State the queryables and the harness share.
-struct ServerState {
-    dialect: Dialect,
-    goals: Vec<GoalRec>,
-    /// Index in `goals` of the executing goal.
-    executing: Option<usize>,
-    /// get_result queries waiting for their goal to end.
-    waiting: Vec<(Uuid, Query)>,
-    faults: Active,
-    now_s: f64,
-    counters: Nav2Counters,
-    status_changed: bool,
-    seq: i64,
-    /// When a goal last succeeded (fleet seconds).
-    last_success_s: Option<f64>,
-}
-
-impl ServerState {
-    fn stamp(&self) -> Time {
-        Time::from_secs(self.now_s)
-    }
-
-    /// Ends goal `i` with `s`, answering its waiting get_result queries.
-    fn finish(&mut self, i: usize, s: i8) {
-        let Some(g) = self.goals.get_mut(i) else {
-            return;
-        };
-        if status::is_terminal(g.status) {
-            return;
-        }
-        g.status = s;
-        let id = g.id;
-        match s {
-            status::SUCCEEDED => {
-                self.counters.goals_succeeded += 1;
-                self.last_success_s = Some(self.now_s);
-            }
-            status::ABORTED => self.counters.goals_aborted += 1,
-            status::CANCELED => self.counters.goals_canceled += 1,
-            _ => {}
-        }
-        if self.executing == Some(i) {
-            self.executing = None;
-        }
-        self.status_changed = true;
-        let (ready, rest): (Vec<_>, Vec<_>) = std::mem::take(&mut self.waiting)
-            .into_iter()
-            .partition(|(gid, _)| *gid == id);
-        self.waiting = rest;
-        for (_, q) in ready {
-            self.reply_result(&q, s);
-        }
-    }
-
-    fn reply_result(&mut self, q: &Query, s: i8) {
-        let mut buf = [0u8; 256];
-        let (code, msg) = match s {
-            status::ABORTED => (9000u16, "aborted by the simulated Nav2"),
-            _ => (0, ""),
-        };
-        if let Ok(bytes) = msgs::write_get_result_response(&mut buf, s, code, msg) {
-            let bytes = bytes.to_vec();
-            self.reply(q, bytes);
-        }
-    }
-
-    /// Replies to `q`, echoing its attachment's sequence number and GID
-    /// (unless the no-attachment fault is on).
-    fn reply(&mut self, q: &Query, payload: Vec<u8>) {
-        let r = q.reply(q.key_expr().clone(), payload);
-        let att = (self.dialect == Dialect::RmwZenoh && !self.faults.no_attachment)
-            .then(|| request_attachment(q))
-            .flatten();
-        let r = match att {
-            Some(mut a) => {
-                a.source_timestamp_ns = unix_ns();
-                r.attachment(a.encode().to_vec())
-            }
-            None => r,
-        };
-        let _ = r.wait();
-    }
-
-    fn check_request(&mut self, q: &Query) -> bool {
-        if self.faults.router_down || self.faults.wrong_hash {
-            // Down, or under another key: as if no server matched.
-            return false;
-        }
-        if self.dialect == Dialect::RmwZenoh && request_attachment(q).is_none() {
-            self.counters.requests_without_attachment += 1;
-            return false;
-        }
-        true
-    }
-
-    fn on_send_goal(&mut self, q: Query) {
-        if !self.check_request(&q) {
-            return;
-        }
-        let Some(payload) = q.payload().map(|p| p.to_bytes().into_owned()) else {
-            self.counters.malformed_requests += 1;
-            return;
-        };
-        let Ok((id, goal, _bt)) = msgs::read_send_goal_request(&payload) else {
-            self.counters.malformed_requests += 1;
-            return;
-        };
-        self.counters.goals_received += 1;
-        let stamp = self.stamp();
-        let accepted = !self.faults.reject;
-        let mut buf = [0u8; 64];
-        if let Ok(bytes) = msgs::write_send_goal_response(&mut buf, accepted, stamp) {
-            let bytes = bytes.to_vec();
-            self.reply(&q, bytes);
-        }
-        if !accepted {
-            self.counters.goals_rejected += 1;
-            return;
-        }
-        self.counters.goals_accepted += 1;
-        if let Some(prev) = self.executing {
-            self.counters.goals_preempted += 1;
-            self.finish(prev, status::ABORTED);
-        }
-        self.goals.push(GoalRec {
-            id,
-            x: goal.x as f32,
-            y: goal.y as f32,
-            status: status::EXECUTING,
-            stamp,
-            accepted_s: self.now_s,
-            reached_s: None,
-        });
-        // Keep the history short (the status array lists recent goals).
-        if self.goals.len() > 16 {
-            self.goals.remove(0);
-            self.executing = None;
-        }
-        self.executing = Some(self.goals.len() - 1);
-        self.status_changed = true;
-    }
-
-    fn on_get_result(&mut self, q: Query) {
-        if !self.check_request(&q) {
-            return;
-        }
-        let Some(id) = q
-            .payload()
-            .and_then(|p| msgs::read_goal_id_request(&p.to_bytes()).ok())
-        else {
-            self.counters.malformed_requests += 1;
-            return;
-        };
-        match self.goals.iter().find(|g| g.id == id) {
-            Some(g) if status::is_terminal(g.status) => {
-                let s = g.status;
-                self.reply_result(&q, s);
-            }
-            Some(_) => self.waiting.push((id, q)),
-            // Unknown goal: rclcpp answers with status UNKNOWN.
-            None => self.reply_result(&q, status::UNKNOWN),
-        }
-    }
-
-    fn on_cancel(&mut self, q: Query) {
-        if !self.check_request(&q) {
-            return;
-        }
-        let Some((id, _)) = q
-            .payload()
-            .and_then(|p| msgs::read_cancel_request(&p.to_bytes()).ok())
-        else {
-            self.counters.malformed_requests += 1;
-            return;
-        };
-        let found = self
-            .goals
-            .iter()
-            .position(|g| g.id == id && !status::is_terminal(g.status));
-        let mut buf = [0u8; 128];
-        let reply = match found {
-            Some(i) => {
-                let stamp = self.goals[i].stamp;
-                self.finish(i, status::CANCELED);
-                msgs::write_cancel_response(&mut buf, 0, &[(id, stamp)])
-            }
-            // ERROR_UNKNOWN_GOAL_ID.
-            None => msgs::write_cancel_response(&mut buf, 2, &[]),
-        };
-        if let Ok(bytes) = reply {
-            let bytes = bytes.to_vec();
-            self.reply(&q, bytes);
-        }
-    }
-}
-
-fn request_attachment(q: &Query) -> Option<Attachment> {
-    let a = q.attachment()?;
-    Attachment::decode(&a.to_bytes()).ok()
-}
-
-fn unix_ns() -> i64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| d.as_nanos() as i64)
-}
-
-/// What one router session declares.
 /// What one step publishes besides the robot's pose.
 struct Outgoing {
     /// Where the robot drives (`None`: it holds still).
@@ -324,6 +106,7 @@ struct Outgoing {
     seq: i64,
 }
 
+/// What one router session declares.
 struct Declared {
     session: zenoh::Session,
     _queryables: Vec<Queryable<()>>,
@@ -407,23 +190,12 @@ impl Nav2Sim {
         }
     }
 
-    fn declare(&mut self) -> Result<Declared, String> {
-        let mut c = zenoh::Config::default();
-        let listen = format!("[\"tcp/127.0.0.1:{}\"]", self.port);
-        for (k, v) in [
-            ("mode", "\"router\""),
-            ("listen/endpoints", listen.as_str()),
-            ("connect/endpoints", "[]"),
-            ("scouting/multicast/enabled", "false"),
-        ] {
-            c.insert_json5(k, v)
-                .map_err(|e| format!("router config {k}: {e}"))?;
-        }
-        let session = zenoh::open(c)
-            .wait()
-            .map_err(|e| format!("robot {} router on port {}: {e}", self.robot, self.port))?;
-        let action = self.fq("navigate_to_pose");
-        let service = |s: &str| format!("{action}/_action/{s}");
+    /// The action's three services, answered by [`ServerState`].
+    fn serve(
+        &self,
+        session: &zenoh::Session,
+        service: &dyn Fn(&str) -> String,
+    ) -> Result<Vec<Queryable<()>>, String> {
         let mut queryables = Vec::new();
         type Handler = fn(&mut ServerState, Query);
         let services: [(&str, RosType, Handler); 3] = [
@@ -451,6 +223,27 @@ impl Nav2Sim {
                     .map_err(|e| format!("queryable {key}: {e}"))?,
             );
         }
+        Ok(queryables)
+    }
+
+    fn declare(&mut self) -> Result<Declared, String> {
+        let mut c = zenoh::Config::default();
+        let listen = format!("[\"tcp/127.0.0.1:{}\"]", self.port);
+        for (k, v) in [
+            ("mode", "\"router\""),
+            ("listen/endpoints", listen.as_str()),
+            ("connect/endpoints", "[]"),
+            ("scouting/multicast/enabled", "false"),
+        ] {
+            c.insert_json5(k, v)
+                .map_err(|e| format!("router config {k}: {e}"))?;
+        }
+        let session = zenoh::open(c)
+            .wait()
+            .map_err(|e| format!("robot {} router on port {}: {e}", self.robot, self.port))?;
+        let action = self.fq("navigate_to_pose");
+        let service = |s: &str| format!("{action}/_action/{s}");
+        let queryables = self.serve(&session, &service)?;
         let zid = session.zid().to_string();
         let mut tokens = Vec::new();
         let send_goal_token = match self.dialect {

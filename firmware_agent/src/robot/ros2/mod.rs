@@ -209,6 +209,31 @@ impl Ros2Robot {
         Ok(subscribers)
     }
 
+    /// The agent's node and entity tokens, so the robot's ROS graph shows
+    /// it (rmw_zenoh only: the bridge routes to plain Zenoh clients without
+    /// them, and `keys` is emptied).
+    fn declare_tokens(
+        s: &Ros2Settings,
+        session: &zenoh::Session,
+        keys: &mut Vec<String>,
+    ) -> Result<Vec<LivelinessToken>, RobotError> {
+        if s.dialect != Dialect::RmwZenoh {
+            keys.clear();
+            return Ok(Vec::new());
+        }
+        let mut tokens = Vec::with_capacity(keys.len());
+        for key in keys.iter() {
+            tokens.push(
+                session
+                    .liveliness()
+                    .declare_token(owned(key.clone())?)
+                    .wait()
+                    .map_err(zerr("liveliness token", key))?,
+            );
+        }
+        Ok(tokens)
+    }
+
     fn declare(
         s: &Ros2Settings,
         agent: proto::AgentId,
@@ -303,21 +328,7 @@ impl Ros2Robot {
         let get_result = client(6, "get_result", wire::NAV_GET_RESULT, RESULT_TIMEOUT)?;
         let cancel = client(7, "cancel_goal", wire::CANCEL_GOAL, timeout)?;
 
-        let mut tokens = Vec::new();
-        if s.dialect == Dialect::RmwZenoh {
-            for key in &token_keys {
-                tokens.push(
-                    session
-                        .liveliness()
-                        .declare_token(owned(key.clone())?)
-                        .wait()
-                        .map_err(zerr("liveliness token", key))?,
-                );
-            }
-        } else {
-            // The bridge routes to plain Zenoh clients: no graph tokens.
-            token_keys.clear();
-        }
+        let tokens = Self::declare_tokens(s, session, &mut token_keys)?;
         let seed = (unix_ns() as u64) ^ (u64::from(std::process::id()) << 16) ^ u64::from(agent);
         let limits = s.nav_limits(tolerance_m);
         Ok(Ros2Robot {
