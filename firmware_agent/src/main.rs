@@ -1,8 +1,9 @@
 //! `firmware-agent`: the patrol agent of one robot.
 //!
-//! It joins its fleet over Zenoh, drives its robot through the robot
-//! topics (pose and sensing in, goal out) and decides at every node with its
-//! strategy. The loop is single-threaded: Zenoh's callbacks copy frames into
+//! It joins its fleet over Zenoh, drives its robot through its robot
+//! interface (`robot.interface`: this project's robot topics, or a ROS 2
+//! robot's Nav2 over a second Zenoh session, [`firmware_agent::robot`]) and
+//! decides at every node with its strategy. The loop is single-threaded: Zenoh's callbacks copy frames into
 //! fixed rings ([`firmware_agent::link`]) and wake it; it hands them to the
 //! [`Agent`], publishes what the agent queued, and sleeps until the next
 //! frame (at most [`IDLE_WAKE`]). SIGTERM or Ctrl-C stops it cleanly: the
@@ -32,9 +33,12 @@ const PEER_RING: usize = 256;
     version,
     about = "One robot's patrol agent: talks to its fleet over Zenoh, drives its robot, decides where to go next.",
     long_about = "One robot's patrol agent. It reads a JSON configuration (--config) and/or flags \
-                  (flags win), joins the fleet over Zenoh (key expressions magec/<fleet>/...), takes the \
-                  robot's pose and sensing from magec/<fleet>/robot/<id>/{pose,sense}, publishes goals on \
-                  magec/<fleet>/robot/<id>/goal, and runs until SIGTERM or Ctrl-C."
+                  (flags win), joins the fleet over Zenoh (key expressions magec/<fleet>/...), drives its \
+                  robot and runs until SIGTERM or Ctrl-C. With robot.interface = \"magec\" (the default) it \
+                  takes the robot's pose and sensing from magec/<fleet>/robot/<id>/{pose,sense} and publishes \
+                  goals on magec/<fleet>/robot/<id>/goal; with \"ros2\" it drives a ROS 2 robot's Nav2 \
+                  (navigate_to_pose, pose from TF) over a second Zenoh session to the robot's own router, \
+                  rmw_zenoh or zenoh-bridge-ros2dds (docs/ros2.md)."
 )]
 struct Cli {
     /// JSON configuration file; every flag below overrides the field of the same name.
@@ -216,6 +220,8 @@ enum RunError {
     Setup(#[from] firmware_agent::agent::SetupError),
     #[error(transparent)]
     Link(#[from] firmware_agent::link::LinkError),
+    #[error(transparent)]
+    Robot(#[from] firmware_agent::robot::RobotError),
     #[error("cannot install the signal handlers: {0}")]
     Signals(std::io::Error),
 }
@@ -233,12 +239,19 @@ fn run(config: &AgentConfig) -> Result<(), RunError> {
         std::thread::current(),
         PEER_RING,
     )?;
+    let mut robot = firmware_agent::robot::open(
+        &config.robot,
+        config.agent,
+        config.goal_tolerance_m,
+        std::thread::current(),
+    )?;
     tracing::info!(
         event = "started",
         agent = config.agent,
         fleet = config.fleet,
         strategy = agent.strategy_name(),
         map = %config.map,
+        robot = robot.interface(),
         locators = ?link.locators(),
     );
     let mut overflow_seen = 0;
@@ -270,6 +283,8 @@ fn run(config: &AgentConfig) -> Result<(), RunError> {
         let overflow = link.stats().ring_overflow;
         agent.note_ring_overflow(overflow - overflow_seen);
         overflow_seen = overflow;
+        log(robot.step(&mut agent, unix_now()));
+        publish_errors += flush(&mut agent, &link);
         log(agent.tick());
         publish_errors += flush(&mut agent, &link);
         std::thread::park_timeout(IDLE_WAKE);
@@ -287,7 +302,9 @@ fn run(config: &AgentConfig) -> Result<(), RunError> {
         rejected_sender = c.rejected_sender,
         publish_errors,
     );
+    let robot_closed = robot.close();
     link.close()?;
+    robot_closed?;
     Ok(())
 }
 
