@@ -350,18 +350,21 @@ impl TrainConfig {
         if e.comms_min.is_some_and(|c| !(0.0..=e.comms).contains(&c)) {
             return bad("env.comms_min", "must be between 0 and env.comms");
         }
-        if !(e.obs_radius_m > 0.0)
-            || e.obs_radius_min_m
-                .is_some_and(|r| !(r >= 0.0 && r <= e.obs_radius_m))
-        {
+        // Written as what is valid, so that NaN is refused too.
+        let radius_ok = e.obs_radius_m > 0.0
+            && e.obs_radius_min_m
+                .is_none_or(|r| (0.0..=e.obs_radius_m).contains(&r));
+        if !radius_ok {
             return bad(
                 "env.obs_radius_min_m",
                 "must be ≤ env.obs_radius_m, which must be positive",
             );
         }
-        if !(0.0..=1.0).contains(&e.burst_chance)
-            || !(e.burst_min >= 1.0 && e.burst_max >= e.burst_min && e.burst_max.is_finite())
-        {
+        let burst_ok = (0.0..=1.0).contains(&e.burst_chance)
+            && e.burst_min >= 1.0
+            && e.burst_max >= e.burst_min
+            && e.burst_max.is_finite();
+        if !burst_ok {
             return bad(
                 "env.burst_chance",
                 "must be a fraction, with 1 ≤ env.burst_min ≤ env.burst_max",
@@ -374,7 +377,9 @@ impl TrainConfig {
                 "must list fleet sizes of at least 1 robot when validation.graphs is not 0",
             );
         }
-        if !(v.obs_radius_m >= 0.0) || v.comms.iter().any(|c| !(0.0..=1.0).contains(c)) {
+        let validation_ok =
+            v.obs_radius_m >= 0.0 && v.comms.iter().all(|c| (0.0..=1.0).contains(c));
+        if !validation_ok {
             return bad(
                 "validation.obs_radius_m",
                 "must be ≥ 0 and validation.comms fractions between 0 and 1",
