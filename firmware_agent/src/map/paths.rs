@@ -12,6 +12,8 @@ pub(super) struct AllPairs {
     n: usize,
     distance: Vec<f32>,
     next_hop: Vec<NodeId>,
+    /// The largest distance, kept: the observation reads it every decision.
+    diameter: f32,
 }
 
 #[derive(PartialEq)]
@@ -72,10 +74,12 @@ impl AllPairs {
                 next_hop[s * n + v] = first[v] as NodeId;
             }
         }
+        let diameter = distance.iter().copied().fold(0.0, f32::max);
         AllPairs {
             n,
             distance,
             next_hop,
+            diameter,
         }
     }
 
@@ -88,6 +92,6 @@ impl AllPairs {
     }
 
     pub(super) fn diameter(&self) -> f32 {
-        self.distance.iter().copied().fold(0.0, f32::max)
+        self.diameter
     }
 }
