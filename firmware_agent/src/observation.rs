@@ -696,6 +696,27 @@ mod tests {
         ));
     }
 
+    /// A node as near the ego as its nearest peer is the ego's: "at least
+    /// as close", so a tie never leaves a node owned by nobody.
+    #[test]
+    fn a_tie_in_distance_is_owned_by_the_ego() {
+        let m = line(); // 0 —2 m— 1 —4 m— 2
+        let peer = KnownAgent {
+            id: 1,
+            location: Location::OnEdge {
+                from: 1,
+                to: 2,
+                position: Point2::new(4.0, 0.0),
+            },
+        };
+        let mut o = Observation::new(ObservationLimits::default());
+        o.build(&m, &Belief::new(3), 5.0, 0, &[false; 3], &[peer])
+            .unwrap();
+        // Node 1: 2 m from the ego and 2 m from the peer.
+        let owned: Vec<f32> = (0..3).map(|u| o.node(u)[OWNED]).collect();
+        assert_eq!(owned, [1.0, 1.0, 0.0]);
+    }
+
     #[test]
     fn fits_the_largest_shipped_map_with_many_agents() {
         let m = crate::map::shipped("cumberland").unwrap();
