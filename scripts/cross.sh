@@ -136,8 +136,16 @@ if [ "$target" = thumbv7em-none-eabihf ]; then
 fi
 
 if [ "$mode" = test ]; then
-    "${cargo[@]}" test --locked --target "$target" -p proto --lib
-    "${cargo[@]}" test --locked --target "$target" -p firmware_agent --lib --test onboard_parity
+    # One build for both packages, and dependencies unoptimised: the
+    # native test profile optimises them (opt-level 2) because the SIL and
+    # training tests run long, but here they only run unit tests and one
+    # decision under qemu. Measured cold on 2 cores: 1 563 s of build with
+    # opt-level 2 against 356 s with 0, and the qemu run 35 s against
+    # 136 s. tract-linalg's matrix kernels are assembly either way, so the
+    # parity decision runs the same kernels as the onboard binary.
+    "${cargo[@]}" test --locked --target "$target" \
+        --config 'profile.dev.package."*".opt-level=0' \
+        -p proto -p firmware_agent --lib --test onboard_parity
     echo "== $target tests (build and qemu run) in $(( $(date +%s) - t1 )) s"
     exit 0
 fi
