@@ -30,7 +30,7 @@ use std::sync::Arc;
 use nalgebra::Point2;
 use proto::keys::{AgentTopic, Key, RobotTopic};
 use proto::{
-    AgentId, Body, DecodeError, Envelope, FleetId, FleetKey, LastVisitVec, MAX_ENCODED_LEN,
+    AgentId, Body, DecodeError, Envelope, FleetId, FleetKey, Heard, LastVisitVec, MAX_ENCODED_LEN,
     MAX_FLEET, MAX_SEEN_NODES, MONITOR_ID, Message, NodeId, ReplayWindow, SeenNode, SeenPeer,
 };
 use serde::Serialize;
@@ -95,10 +95,10 @@ pub struct AgentSetup {
     pub obs_radius_m: f64,
     /// The robot has reached a node when its pose is this close, metres.
     pub goal_tolerance_m: f32,
-    /// Periods of the state message, the belief digest and the telemetry,
-    /// seconds of fleet time.
+    /// Periods of the state message, the belief digest (`None`: no
+    /// digests) and the telemetry, seconds of fleet time.
     pub state_period_s: f64,
-    pub digest_period_s: f64,
+    pub digest_period_s: Option<f64>,
     pub telemetry_period_s: f64,
     pub clock: ClockSource,
     /// Receive-side fault injection (the SIL harness's message loss).
@@ -151,8 +151,11 @@ impl Outgoing {
 pub enum Notice {
     /// The robot's first pose placed it at (or heading for) `node`.
     Started { node: NodeId, now: f64 },
-    /// Peer `peer`'s liveliness token vanished: it is treated as lost.
-    PeerLost { peer: AgentId, now: f64 },
+    /// Peer `peer`'s liveliness token vanished. `told`: the belief and the
+    /// strategy treat it as lost; false when the receive-side fault
+    /// injection dropped the notice, as the fast world's lossy links drop a
+    /// survivor's copy (`firmware_agent::inform`).
+    PeerLost { peer: AgentId, now: f64, told: bool },
     /// A peer believed lost is back.
     PeerBack { peer: AgentId, now: f64 },
     /// At `node` the strategy chose `goal`; the robot heads for `next`.
@@ -237,9 +240,9 @@ pub struct Agent {
     pose_seq: u32,
     nav: Option<Nav>,
     sensing: Sensing,
-    /// Highest sequence number heard from each sender in its current boot
-    /// (0: none).
-    heard: [u32; MAX_FLEET],
+    /// How far each sender has been heard in its latest boot (`last` 0:
+    /// not at all; sequence numbers start at 1), for the decision records.
+    heard: [Heard; MAX_FLEET],
     /// Which frames of each peer were accepted (replay protection).
     peer_windows: [ReplayWindow; MAX_FLEET],
     /// The same for the robot base's pose and sensing and the fleet clock.
@@ -314,11 +317,13 @@ impl Agent {
             });
         }
         for (name, value) in [
-            ("state period", setup.state_period_s),
+            ("state period", Some(setup.state_period_s)),
             ("digest period", setup.digest_period_s),
-            ("telemetry period", setup.telemetry_period_s),
+            ("telemetry period", Some(setup.telemetry_period_s)),
         ] {
-            if !(value.is_finite() && value > 0.0) {
+            if let Some(value) = value
+                && !(value.is_finite() && value > 0.0)
+            {
                 return Err(SetupError::Period { name, value });
             }
         }
@@ -338,7 +343,7 @@ impl Agent {
             goal_tolerance_m: setup.goal_tolerance_m,
             periods: [
                 setup.state_period_s,
-                setup.digest_period_s,
+                setup.digest_period_s.unwrap_or(f64::INFINITY),
                 setup.telemetry_period_s,
             ],
             clock: setup.clock,
@@ -353,14 +358,21 @@ impl Agent {
                 nodes: heapless::Vec::new(),
                 peers: heapless::Vec::new(),
             },
-            heard: [0; MAX_FLEET],
+            heard: [Heard::default(); MAX_FLEET],
             peer_windows: [ReplayWindow::default(); MAX_FLEET],
             robot_windows: [ReplayWindow::default(); 3],
             key: setup.key,
             boot: setup.boot,
             gone: 0,
             alive: 0,
-            due: [f64::NEG_INFINITY; 3],
+            // Each task at the first poll; "no digests" never.
+            due: [
+                f64::NEG_INFINITY,
+                setup
+                    .digest_period_s
+                    .map_or(f64::INFINITY, |_| f64::NEG_INFINITY),
+                f64::NEG_INFINITY,
+            ],
             settle_at: None,
             belief_changed_at: 0.0,
             seq: 0,
@@ -449,9 +461,19 @@ impl Agent {
         if self.peer_windows[sender].accept(env.boot, env.seq).is_err() {
             return self.refuse(Refusal::Replay);
         }
-        self.heard[sender] = self.peer_windows[sender]
-            .latest()
-            .map_or(env.seq, |(_, top)| top);
+        let heard = &mut self.heard[sender];
+        if heard.last == 0 || heard.boot != env.boot {
+            // The first frame, or the window took a newer boot (an older one
+            // is refused above).
+            *heard = Heard {
+                boot: env.boot,
+                first: env.seq,
+                last: env.seq,
+            };
+        } else {
+            heard.first = heard.first.min(env.seq);
+            heard.last = heard.last.max(env.seq);
+        }
         if let Some(loss) = self.loss.as_mut()
             && !loss.delivers_message(&env)
         {
@@ -663,15 +685,63 @@ impl Agent {
     }
 
     /// Peer `peer`'s liveliness token vanished: it is treated as lost, as if
-    /// an attrition notice had arrived.
+    /// an attrition notice had arrived. Under fault injection the notice
+    /// goes through the receive-side loss like the peer's next frame would
+    /// (its latest boot, the sequence number after the highest heard, the
+    /// current time), so that the SIL's information model is the fast
+    /// world's, where each survivor's notice crosses its lossy link.
     pub fn on_peer_down(&mut self, peer: AgentId) -> Option<Notice> {
         let bit = self.peer_bit(peer)?;
         self.alive &= !bit;
         if self.gone & bit != 0 {
             return None;
         }
-        self.gone |= bit;
         let now = self.now();
+        if let Some(loss) = self.loss.as_mut() {
+            let (boot, top) = self.peer_windows[usize::from(peer)]
+                .latest()
+                .unwrap_or((1, 0));
+            let next = Envelope {
+                fleet: self.fleet,
+                sender: peer,
+                boot,
+                seq: top.saturating_add(1),
+                time_s: now,
+            };
+            if !loss.delivers_message(&next) {
+                self.counters.msgs_dropped += 1;
+                return Some(Notice::PeerLost {
+                    peer,
+                    now,
+                    told: false,
+                });
+            }
+        }
+        self.tell_peer_lost(peer, bit, now);
+        Some(Notice::PeerLost {
+            peer,
+            now,
+            told: true,
+        })
+    }
+
+    /// Tells the belief and the strategy that `peer` is lost without a
+    /// loss draw: a replay gives the agent the losses a recorded decision
+    /// knew of (the draw was made, and logged, in the recorded run).
+    pub fn set_peer_lost_for_replay(&mut self, peer: AgentId) {
+        let Some(bit) = self.peer_bit(peer) else {
+            return;
+        };
+        self.alive &= !bit;
+        if self.gone & bit == 0 {
+            let now = self.now();
+            self.tell_peer_lost(peer, bit, now);
+        }
+    }
+
+    /// `bit`: the peer's ([`peer_bit`](Self::peer_bit)).
+    fn tell_peer_lost(&mut self, peer: AgentId, bit: u32, now: f64) {
+        self.gone |= bit;
         let notice = Body::AttritionNotice { lost: peer };
         self.belief.note_peer(MONITOR_ID, &notice, now);
         let ctx = MessageContext {
@@ -682,7 +752,6 @@ impl Agent {
         };
         self.strategy.on_message(&ctx, MONITOR_ID, &notice);
         self.drain_strategy();
-        Some(Notice::PeerLost { peer, now })
     }
 
     /// Runs what is due at the current time: a wait that ended (decide
@@ -1397,10 +1466,14 @@ mod tests {
     #[test]
     fn alone_and_deaf_it_still_patrols() {
         let mut a = agent("magec", 0.0);
+        // Every peer's token vanishes, and every notice of it is lost on
+        // the way in, like every peer message below.
         for p in 1..6 {
-            assert!(matches!(a.on_peer_down(p), Some(Notice::PeerLost { peer, .. }) if peer == p));
+            assert!(matches!(
+                a.on_peer_down(p),
+                Some(Notice::PeerLost { peer, told: false, .. }) if peer == p
+            ));
         }
-        // Every peer message is lost on the way in.
         for seq in 1..50 {
             let body = Body::Visit {
                 node: 3,
@@ -1408,7 +1481,7 @@ mod tests {
             };
             a.on_peer_frame(1, AgentTopic::Visit, &frame(1, seq, 1.0, body));
         }
-        assert_eq!(a.counters().msgs_dropped, 49);
+        assert_eq!(a.counters().msgs_dropped, 5 + 49);
         assert_eq!(a.counters().msgs_in, 0);
         let visited = patrol(&mut a, 300);
         assert_eq!(a.counters().decisions, 300);
@@ -1566,7 +1639,11 @@ mod tests {
         assert_eq!(a.on_peer_up(3), None);
         assert!(matches!(
             a.on_peer_down(3),
-            Some(Notice::PeerLost { peer: 3, .. })
+            Some(Notice::PeerLost {
+                peer: 3,
+                told: true,
+                ..
+            })
         ));
         assert_eq!(a.on_peer_down(3), None);
         assert!(a.belief().peers()[3].gone);
@@ -1580,6 +1657,81 @@ mod tests {
         assert_eq!(a.on_peer_down(0), None);
         assert_eq!(a.on_peer_down(40), None);
         assert_eq!(a.gone_mask(), 0);
+    }
+
+    #[test]
+    fn digests_go_out_every_period_or_never() {
+        let digests = |period: f64| {
+            let config: AgentConfig = serde_json::from_str(&format!(
+                r#"{{"fleet": 1, "agent": 0, "fleet_size": 6, "map": "cumberland", "fleet_key": "{KEY_HEX}",
+                    "strategy": "cyclic", "clock": "sim", "digest_period_s": {period}}}"#
+            ))
+            .unwrap();
+            let mut a = Agent::new(config.setup().unwrap()).unwrap();
+            let p = a.map.position(0);
+            let mut sent = 0;
+            for k in 1..=100 {
+                let t = f64::from(k);
+                a.on_clock_frame(&frame(MONITOR_ID, k, t, Body::Clock { time_s: t }));
+                let pose = Body::Pose {
+                    x_m: p.x,
+                    y_m: p.y,
+                    heading_rad: 0.0,
+                };
+                a.on_pose_frame(&frame(0, k, t, pose));
+                a.tick();
+                while let Some(out) = a.pop_outgoing() {
+                    if let Key::Agent {
+                        topic: AgentTopic::Belief,
+                        ..
+                    } = out.key
+                    {
+                        sent += 1;
+                    }
+                }
+            }
+            sent
+        };
+        // At the first tick with a pose (1 s), then at 11, 21, ..., 91 s.
+        assert_eq!(digests(10.0), 10);
+        assert_eq!(digests(0.0), 0);
+    }
+
+    #[test]
+    fn the_injected_loss_drops_liveliness_notices_like_frames() {
+        // Nothing delivered: the token's loss is logged, the belief and the
+        // strategy are not told, and the drop is counted.
+        let mut deaf = agent("magec", 0.0);
+        assert!(matches!(
+            deaf.on_peer_down(3),
+            Some(Notice::PeerLost {
+                peer: 3,
+                told: false,
+                ..
+            })
+        ));
+        assert_eq!(deaf.gone_mask(), 0);
+        assert!(!deaf.belief().peers()[3].gone);
+        assert_eq!(deaf.counters().msgs_dropped, 1);
+        // Half delivered: the draw is the one for the peer's next frame
+        // (its boot, the sequence number after the highest heard), so the
+        // same agent and history give the same answer, and over many peers'
+        // histories about half the notices get through.
+        let told = |heard: u32| {
+            let mut a = agent("magec", 0.5);
+            for seq in 1..=heard {
+                let body = Body::Visit {
+                    node: 3,
+                    time_s: 1.0,
+                };
+                a.on_peer_frame(2, AgentTopic::Visit, &frame(2, seq, 1.0, body));
+            }
+            matches!(a.on_peer_down(2), Some(Notice::PeerLost { told: true, .. }))
+        };
+        let runs: Vec<bool> = (0..200).map(told).collect();
+        assert_eq!(runs, (0..200).map(told).collect::<Vec<_>>());
+        let delivered = runs.iter().filter(|&&t| t).count();
+        assert!((70..=130).contains(&delivered), "{delivered} of 200");
     }
 
     #[test]

@@ -82,7 +82,9 @@ pub struct AgentConfig {
     /// State messages per second of fleet time.
     #[serde(default = "one")]
     pub state_hz: f64,
-    /// Seconds of fleet time between belief digests.
+    /// Seconds of fleet time between belief digests; 0: none (the classic
+    /// strategies' reference information model, for comparisons with the
+    /// fast world's `--digests off`).
     #[serde(default = "digest_period")]
     pub digest_period_s: f64,
     /// The fleet's nominal speed, m/s (MAGEC dead-reckons unseen peers).
@@ -255,13 +257,19 @@ impl AgentConfig {
         for (name, v) in [
             ("telemetry_hz", self.telemetry_hz),
             ("state_hz", self.state_hz),
-            ("digest_period_s", self.digest_period_s),
             ("speed_mps", self.speed_mps),
             ("goal_tolerance_m", f64::from(self.goal_tolerance_m)),
         ] {
             if !(v.is_finite() && v > 0.0) {
                 return Err(field(name, format!("{v} must be positive and finite")));
             }
+        }
+        let d = self.digest_period_s;
+        if !(d.is_finite() && d >= 0.0) {
+            return Err(field(
+                "digest_period_s",
+                format!("{d} must be finite seconds, at least 0 (0: no digests)"),
+            ));
         }
         if let Some(r) = self.obs_radius_m
             && !(r.is_finite() && r >= 0.0)
@@ -348,7 +356,7 @@ impl AgentConfig {
             obs_radius_m: self.obs_radius_m.unwrap_or(f64::INFINITY),
             goal_tolerance_m: self.goal_tolerance_m,
             state_period_s: 1.0 / self.state_hz,
-            digest_period_s: self.digest_period_s,
+            digest_period_s: (self.digest_period_s > 0.0).then_some(self.digest_period_s),
             telemetry_period_s: 1.0 / self.telemetry_hz,
             clock: self.clock,
             loss: self.fault_injection.as_ref().map(|f| {
@@ -403,6 +411,10 @@ mod tests {
         let setup = c.setup().unwrap();
         assert_eq!(setup.map.name(), "cumberland");
         assert!(setup.obs_radius_m.is_infinite());
+        assert_eq!(setup.digest_period_s, Some(10.0));
+        // 0: no digests.
+        let off = parse(&minimal().replace('}', r#", "digest_period_s": 0}"#)).unwrap();
+        assert_eq!(off.setup().unwrap().digest_period_s, None);
     }
 
     #[test]
@@ -422,6 +434,7 @@ mod tests {
             ("agent", "9", "agent"),
             ("strategy", r#""magic""#, "strategy"),
             ("telemetry_hz", "0", "telemetry_hz"),
+            ("digest_period_s", "-1", "digest_period_s"),
             ("obs_radius_m", "-1", "obs_radius_m"),
             ("origins", "[1, 2]", "origins"),
             ("fleet_key", r#""0011""#, "fleet_key"),

@@ -83,7 +83,7 @@ struct Cli {
     /// State messages (position, edge, next node) per second of fleet time.
     #[arg(long)]
     state_hz: Option<f64>,
-    /// Seconds of fleet time between belief digests.
+    /// Seconds of fleet time between belief digests; 0: none.
     #[arg(long)]
     digest_period_s: Option<f64>,
     /// The fleet's nominal speed, m/s.
@@ -324,9 +324,10 @@ fn log(notice: Option<Notice>) {
         Some(Notice::Started { node, now }) => {
             tracing::info!(event = "patrol_started", node, fleet_time_s = now)
         }
-        Some(Notice::PeerLost { peer, now }) => tracing::warn!(
+        Some(Notice::PeerLost { peer, now, told }) => tracing::warn!(
             event = "peer_lost",
             peer,
+            told,
             fleet_time_s = now,
             wall_unix_s = unix_now()
         ),

@@ -374,13 +374,14 @@ fn print_sil(out: &SilOutput) {
     for d in &out.detections {
         let worst = d.delays_s.iter().map(|x| x.1).fold(0.0, f64::max);
         println!(
-            "  {} of agent {} at {} s: noticed by {} peers, slowest after {:.3} s; missed by {:?}",
+            "  {} of agent {} at {} s: noticed by {} peers, slowest after {:.3} s; missed by {:?}; notice dropped by the injected loss at {:?}",
             d.cause,
             d.peer,
             d.fault_sim_s,
             d.delays_s.len(),
             worst,
-            d.missed_by
+            d.missed_by,
+            d.untold
         );
     }
     for r in &out.agents_report {
@@ -512,11 +513,12 @@ fn replay(a: ReplayArgs) -> Result<(), String> {
     } else {
         for r in &reports {
             println!(
-                "agent {:2} ({}): {}/{} decisions identical, {} peer frames applied, {} missing from the log{}",
+                "agent {:2} ({}): {}/{} decisions identical over {} boot(s), {} peer frames applied, {} missing from the log{}",
                 r.agent,
                 r.strategy,
                 r.matched,
                 r.decisions,
+                r.lives,
                 r.frames_applied,
                 r.missing_frames,
                 r.first_mismatch

@@ -32,7 +32,7 @@
 //! | `Goal` | 55 |
 //! | `Clock` | 52 |
 //! | `Sensed` (256 nodes, 32 peers) | 3407 |
-//! | `Decision` (32 senders) | 229 |
+//! | `Decision` (32 senders) | 549 |
 //! | any ([`MAX_ENCODED_LEN`]) | 3407 |
 //!
 //! An idleness vector of `n` values takes `4·n` bytes plus a length prefix.
@@ -48,8 +48,10 @@ use crate::message::{Envelope, Invalid, Message};
 /// of [`Envelope`] or [`Body`](crate::Body) changes (adding or reordering body
 /// variants included: the variant index is the tag on the wire) or the frame
 /// around them does. Version 3: the HMAC tag replaced the CRC32 trailer and
-/// the envelope gained the sender's boot count.
-pub const PROTOCOL_VERSION: u8 = 3;
+/// the envelope gained the sender's boot count. Version 4: a decision
+/// record's `heard` names each sender's boot and the first sequence number
+/// heard of it ([`Heard`](crate::Heard)).
+pub const PROTOCOL_VERSION: u8 = 4;
 
 /// Most bytes the encoded envelope takes (26: varints for fleet, sender,
 /// boot and sequence number, 8 for the time).
@@ -188,7 +190,7 @@ pub fn decode(bytes: &[u8], key: &FleetKey) -> Result<Message, DecodeError> {
 mod tests {
     use super::*;
     use crate::{
-        AgentId, Body, IdlenessVec, MAX_FLEET, MAX_IDLENESS_NODES, MAX_SEEN_NODES, NodeId,
+        AgentId, Body, Heard, IdlenessVec, MAX_FLEET, MAX_IDLENESS_NODES, MAX_SEEN_NODES, NodeId,
         SeenNode, SeenPeer,
     };
 
@@ -302,10 +304,16 @@ mod tests {
                     goal: NodeId::MAX,
                     pose_seq: u32::MAX,
                     sensed_seq: u32::MAX,
-                    heard: (0..MAX_FLEET).map(|_| u32::MAX).collect(),
+                    heard: (0..MAX_FLEET)
+                        .map(|_| Heard {
+                            boot: u32::MAX,
+                            first: u32::MAX,
+                            last: u32::MAX,
+                        })
+                        .collect(),
                     gone: u32::MAX,
                 }),
-                229,
+                549,
             ),
         ]
     }
@@ -405,7 +413,7 @@ mod tests {
     #[test]
     fn wrong_version_is_rejected() {
         let mut buf = [0u8; MAX_ENCODED_LEN];
-        for version in [0, 1, 2, 4, 255] {
+        for version in [0, 1, 2, 3, 5, 255] {
             let frame = raw_frame(version, &small(), &mut buf);
             assert_eq!(
                 decode(frame, &key()),
@@ -533,7 +541,7 @@ mod tests {
         use core::fmt::Write;
         let mut s = heapless::String::<128>::new();
         write!(s, "{}", DecodeError::UnsupportedVersion { found: 9 }).unwrap();
-        assert_eq!(s, "protocol version 9, expected 3");
+        assert_eq!(s, "protocol version 9, expected 4");
     }
 
     /// Appends the tag of `buf[..n]` and returns the frame.

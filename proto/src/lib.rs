@@ -21,7 +21,7 @@ pub use codec::{
     decode, encode,
 };
 pub use message::{
-    Body, Envelope, IdlenessVec, Invalid, LastVisitVec, MAX_FLEET, MAX_IDLENESS_NODES,
+    Body, Envelope, Heard, IdlenessVec, Invalid, LastVisitVec, MAX_FLEET, MAX_IDLENESS_NODES,
     MAX_SEEN_NODES, Message, SeenNode, SeenPeer,
 };
 

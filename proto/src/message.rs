@@ -53,6 +53,19 @@ pub struct SeenPeer {
     pub y_m: f32,
 }
 
+/// How far a receiver has heard one sender, in [`Body::Decision`]: the
+/// sender's latest boot it accepted a frame of and, of that boot, the
+/// lowest and highest sequence numbers it accepted since the receiver
+/// itself started (`last` 0: nothing heard yet; senders number from 1). A replay gives a restarted receiver only the
+/// frames of its own life, and follows a restarted sender into its new
+/// numbering.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, MaxSize)]
+pub struct Heard {
+    pub boot: u32,
+    pub first: u32,
+    pub last: u32,
+}
+
 /// Who sent a message, when, and in which fleet. On the wire it is preceded by
 /// [`PROTOCOL_VERSION`](crate::PROTOCOL_VERSION); the version is not a field
 /// because [`encode`](crate::encode) always writes the current one and
@@ -141,16 +154,16 @@ pub enum Body {
     /// no agent acts on it). At `node` (reached from `previous`, equal to
     /// `node` before the first move) the agent chose `goal`, with the
     /// robot's pose of sequence number `pose_seq` and its sensing of
-    /// sequence number `sensed_seq` (0: none yet), having
-    /// heard every peer message up to sequence number `heard[s]` from each
-    /// sender `s`, and believing the peers of bit mask `gone` lost.
+    /// sequence number `sensed_seq` (0: none yet), having heard from each
+    /// sender `s` what `heard[s]` says, and believing the peers of bit mask
+    /// `gone` lost.
     Decision {
         node: NodeId,
         previous: NodeId,
         goal: NodeId,
         pose_seq: u32,
         sensed_seq: u32,
-        heard: heapless::Vec<u32, MAX_FLEET>,
+        heard: heapless::Vec<Heard, MAX_FLEET>,
         gone: u32,
     },
 }

@@ -4,9 +4,9 @@
 
 use proptest::prelude::*;
 use proto::{
-    Body, DecodeError, Envelope, FleetKey, IdlenessVec, LastVisitVec, MAX_ENCODED_LEN, MAX_FLEET,
-    MAX_IDLENESS_NODES, MAX_SEEN_NODES, Message, NodeId, PROTOCOL_VERSION, SeenNode, SeenPeer,
-    decode, encode,
+    Body, DecodeError, Envelope, FleetKey, Heard, IdlenessVec, LastVisitVec, MAX_ENCODED_LEN,
+    MAX_FLEET, MAX_IDLENESS_NODES, MAX_SEEN_NODES, Message, NodeId, PROTOCOL_VERSION, SeenNode,
+    SeenPeer, decode, encode,
 };
 
 fn key() -> FleetKey {
@@ -121,7 +121,7 @@ fn body() -> impl Strategy<Value = Body> {
             }),
         (
             any::<(u16, u16, u16, u32, u32, u32)>(),
-            prop::collection::vec(any::<u32>(), 0..=MAX_FLEET)
+            prop::collection::vec(any::<(u32, u32, u32)>(), 0..=MAX_FLEET)
         )
             .prop_map(
                 |((node, previous, goal, pose_seq, sensed_seq, gone), heard)| {
@@ -131,7 +131,10 @@ fn body() -> impl Strategy<Value = Body> {
                         goal,
                         pose_seq,
                         sensed_seq,
-                        heard: heard.into_iter().collect(),
+                        heard: heard
+                            .into_iter()
+                            .map(|(boot, first, last)| Heard { boot, first, last })
+                            .collect(),
                         gone,
                     }
                 }

@@ -51,3 +51,21 @@ pub fn run_json(cmd: &mut Command) -> serde_json::Value {
     let out = cmd.output().expect("start the command");
     output_json(out, &format!("{cmd:?}"))
 }
+
+/// Replays the recorded SIL run `log` (`hil-sim replay --json`, every
+/// agent) and asserts that every agent with a recorded decision made each
+/// of them again; returns the reports, one per such agent.
+pub fn assert_replays(bin: &Path, log: &Path) -> Vec<serde_json::Value> {
+    let replay = run_json(
+        Command::new(bin.join("hil-sim"))
+            .arg("replay")
+            .arg(log)
+            .arg("--json"),
+    );
+    let reports = replay.as_array().expect("a list of reports").clone();
+    for r in &reports {
+        assert!(r["decisions"].as_u64().unwrap() > 0, "{r:#}");
+        assert_eq!(r["matched"], r["decisions"], "{r:#}");
+    }
+    reports
+}

@@ -21,11 +21,16 @@
 use std::process::Command;
 
 use serde_json::Value;
-use tests::{binaries, run_json};
+use tests::{assert_replays, binaries, run_json};
 
-const SCENARIO: [&str; 12] = [
+const SCENARIO: [&str; 14] = [
     "--strategy",
     "cyclic",
+    // Every message delivered but in the campaign's loss bursts, so that
+    // the restarted agents' recovery through digests is measured against
+    // the bursts alone.
+    "--comms",
+    "1",
     "--start",
     "tour",
     "--duration",
@@ -55,7 +60,7 @@ fn the_fleet_recovers_from_the_fault_campaign() {
     // seed.
     let plan = |seed: &str| {
         let mut args: Vec<&str> = SCENARIO.to_vec();
-        args[9] = seed;
+        args[11] = seed;
         run_json(
             Command::new(&hil)
                 .arg("sil")
@@ -237,6 +242,16 @@ fn the_fleet_recovers_from_the_fault_campaign() {
         "run log: {} frames, {} missing (all at a freeze's end), {} published frames not logged",
         l["frames"], l["missing"], l["unlogged"]
     );
+
+    // The run replays to the same decisions, the killed agents' second
+    // lives by agents of their second boot.
+    let reports = assert_replays(&bin, &dir.join("run/run.log"));
+    assert_eq!(reports.len(), 6);
+    for r in &reports {
+        let id = r["agent"].as_u64().unwrap();
+        let lives = 1 + killed.iter().filter(|&&k| k == id).count();
+        assert_eq!(r["lives"], lives, "{r:#}");
+    }
     std::fs::remove_dir_all(&dir).ok();
 }
 

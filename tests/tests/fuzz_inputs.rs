@@ -248,7 +248,10 @@ fn write_proto_seeds() {
                 goal: 5,
                 pose_seq: 90,
                 sensed_seq: 88,
-                heard: [12, 0, 31].into_iter().collect(),
+                heard: [(1, 1, 12), (0, 0, 0), (2, 3, 31)]
+                    .into_iter()
+                    .map(|(boot, first, last)| proto::Heard { boot, first, last })
+                    .collect(),
                 gone: 0b100,
             },
         ),

@@ -8,7 +8,7 @@
 
 use std::process::Command;
 
-use tests::{binaries, run_json};
+use tests::{assert_replays, binaries, run_json};
 
 const SCENARIO: [&str; 10] = [
     "--strategy",
@@ -128,17 +128,7 @@ fn six_magec_agents_over_zenoh_survive_sigkill_attrition() {
     assert_eq!(gone, vec![0, 1, 2, 3, 4, 5]);
 
     // The recorded run replays to the same decisions, agent by agent.
-    let replay = run_json(
-        Command::new(bin.join("hil-sim"))
-            .arg("replay")
-            .arg(dir.join("run/run.log"))
-            .arg("--json"),
-    );
-    let reports = replay.as_array().unwrap();
+    let reports = assert_replays(&bin, &dir.join("run/run.log"));
     assert_eq!(reports.len(), 6);
-    for r in reports {
-        assert!(r["decisions"].as_u64().unwrap() > 0, "{r:#}");
-        assert_eq!(r["matched"], r["decisions"], "{r:#}");
-    }
     std::fs::remove_dir_all(&dir).ok();
 }

@@ -227,6 +227,10 @@ pub struct LivenessEvent {
     pub peer: AgentId,
     /// `true`: lost; `false`: back.
     pub lost: bool,
+    /// A loss the agent's belief and strategy were told of (false: its
+    /// injected receive-side loss dropped the notice; always true for
+    /// "back").
+    pub told: bool,
     pub fleet_time_s: f64,
     pub wall_unix_s: f64,
 }
@@ -291,6 +295,7 @@ pub fn read_agent_log(path: &Path, observer: AgentId) -> std::io::Result<AgentLo
                     observer,
                     peer: peer as AgentId,
                     lost: e == "peer_lost",
+                    told: v["told"].as_bool().unwrap_or(true),
                     fleet_time_s,
                     wall_unix_s,
                 });

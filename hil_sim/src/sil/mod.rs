@@ -45,6 +45,7 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use firmware_agent::agent::ClockSource;
 use firmware_agent::config::{AgentConfig, FaultInjection, FleetKeyHex};
+use firmware_agent::inform::{InformationModel, LossNotices};
 use firmware_agent::link::{LinkSettings, zenoh_config};
 use firmware_agent::map::Map;
 use firmware_agent::robot::RobotSettings;
@@ -133,6 +134,20 @@ impl SilConfig {
             campaign: None,
             startup_timeout: Duration::from_secs(60),
             ros2: None,
+        }
+    }
+
+    /// The information model the agents run: the scenario's when it sets
+    /// one (`--digests`, `--loss-notices`), else the onboard agent's
+    /// ([`InformationModel::ONBOARD`]: what a deployed agent does, whatever
+    /// its strategy). Loss notices are always liveliness, each survivor's
+    /// through its injected loss: the SIL, like a fleet of robots, has no
+    /// monitor that knows who was lost.
+    pub fn info(&self) -> Result<InformationModel, SilError> {
+        let info = self.scenario.info.unwrap_or(InformationModel::ONBOARD);
+        match info.loss_notices {
+            LossNotices::Liveliness => Ok(info),
+            LossNotices::Monitor => Err(SilError::MonitorNotices),
         }
     }
 }
@@ -231,6 +246,9 @@ pub struct Detection {
     pub delays_s: Vec<(AgentId, f64)>,
     /// Agents alive at the time that never logged it.
     pub missed_by: Vec<AgentId>,
+    /// Observers that logged it but whose injected loss dropped the notice
+    /// (their strategy was not told, as in the fast world's lossy links).
+    pub untold: Vec<AgentId>,
 }
 
 /// One-way latency of agents' frames to the harness on loopback, from the
@@ -333,6 +351,10 @@ pub enum SilError {
     Log(String),
     #[error("fleet key: {0}")]
     FleetKey(proto::KeyError),
+    #[error(
+        "the SIL has no monitor to announce a lost robot: its agents learn of one as robots do, when its liveliness token vanishes (ask for --loss-notices liveliness, in `hil-sim run` too to compare)"
+    )]
+    MonitorNotices,
 }
 
 fn io(what: impl Into<String>) -> impl FnOnce(std::io::Error) -> SilError {
@@ -443,6 +465,7 @@ pub fn run(cfg: &SilConfig) -> Result<SilOutput, SilError> {
     if sc.agents > MAX_FLEET {
         return Err(SilError::TooManyAgents(sc.agents));
     }
+    let info = cfg.info()?;
     if let Some(f) = cfg
         .freezes
         .iter()
@@ -474,7 +497,7 @@ pub fn run(cfg: &SilConfig) -> Result<SilOutput, SilError> {
     let key_path = cfg.out_dir.join(FLEET_KEY_FILE);
     write_key_file(&key_path, &cfg.fleet_key)
         .map_err(io(format!("write {}", key_path.display())))?;
-    let configs = agent_configs(cfg, &plan.origins);
+    let configs = agent_configs(cfg, &info, &plan.origins);
     let log_path = cfg.out_dir.join("run.log");
     let recorder = Recorder::create(
         &log_path,
@@ -1079,7 +1102,7 @@ pub fn run(cfg: &SilConfig) -> Result<SilOutput, SilError> {
                 alive_at: &alive_at,
                 freezes: &frozen,
                 last_process,
-                digest_period_s: DIGEST_PERIOD_S,
+                digest_period_s: info.digest_period_s.unwrap_or(f64::INFINITY),
                 log: &log,
                 key: &key,
                 nodes: map.node_count(),
@@ -1091,9 +1114,7 @@ pub fn run(cfg: &SilConfig) -> Result<SilOutput, SilError> {
             summary,
             map: map.name().to_string(),
             strategy: sc.strategy.name().to_string(),
-            // Every agent process sends digests and watches liveliness,
-            // whatever its strategy.
-            info: firmware_agent::inform::InformationModel::ONBOARD.label(),
+            info: info.label(),
             seed: sc.seed,
             wall_s: started.elapsed().as_secs_f64(),
             series: truth.take_series(),
@@ -1110,9 +1131,6 @@ pub fn run(cfg: &SilConfig) -> Result<SilOutput, SilError> {
         ros2,
     })
 }
-
-/// Seconds of fleet time between the agents' belief digests.
-const DIGEST_PERIOD_S: f64 = 10.0;
 
 /// The campaign's faults as they were injected.
 fn injected_faults(
@@ -1186,15 +1204,14 @@ fn injected_faults(
 }
 
 /// Each agent's configuration: the scenario's strategy, map, model and
-/// radius, loopback endpoints, the simulation clock, and the scenario's
-/// message loss injected at reception with a per-run seed (with the
-/// campaign's loss bursts as windows).
-fn agent_configs(cfg: &SilConfig, origins: &[NodeId]) -> Vec<AgentConfig> {
+/// radius, loopback endpoints, the simulation clock, the information model
+/// `info`, and the scenario's message loss injected at reception with a
+/// per-run seed (with the campaign's loss bursts as windows), on every
+/// frame a peer sends and on the liveliness notices, whatever the strategy:
+/// the fast world's lossy links.
+fn agent_configs(cfg: &SilConfig, info: &InformationModel, origins: &[NodeId]) -> Vec<AgentConfig> {
     let sc = &cfg.scenario;
-    // The scenario's loss for the strategies that talk; the campaign's
-    // bursts for every strategy (digests and telemetry flow whatever the
-    // strategy).
-    let base = (sc.strategy.communicates() && sc.comms < 1.0).then(|| sc.loss_model());
+    let base = (sc.comms < 1.0).then(|| sc.loss_model());
     let windows = cfg
         .campaign
         .as_ref()
@@ -1229,7 +1246,7 @@ fn agent_configs(cfg: &SilConfig, origins: &[NodeId]) -> Vec<AgentConfig> {
                 obs_radius_m: sc.obs_radius_m.is_finite().then_some(sc.obs_radius_m),
                 telemetry_hz: 1.0,
                 state_hz: 1.0,
-                digest_period_s: DIGEST_PERIOD_S,
+                digest_period_s: info.digest_period_s.unwrap_or(0.0),
                 speed_mps: sc.speed_mps,
                 goal_tolerance_m: ARRIVAL_TOLERANCE_M,
                 clock: ClockSource::Sim,
@@ -1386,16 +1403,21 @@ fn detections(
         .map(|(peer, cause, sim, wall)| {
             let mut delays_s = Vec::new();
             let mut missed_by = Vec::new();
+            let mut untold = Vec::new();
             for o in (0..n as AgentId).filter(|&o| o != peer && alive_at(o, sim)) {
                 let first = liveness
                     .iter()
                     .filter(|e| {
                         e.observer == o && e.peer == peer && e.lost && e.wall_unix_s >= wall - 1e-3
                     })
-                    .map(|e| e.wall_unix_s)
-                    .min_by(f64::total_cmp);
+                    .min_by(|a, b| a.wall_unix_s.total_cmp(&b.wall_unix_s));
                 match first {
-                    Some(w) => delays_s.push((o, w - wall)),
+                    Some(e) => {
+                        delays_s.push((o, e.wall_unix_s - wall));
+                        if !e.told {
+                            untold.push(o);
+                        }
+                    }
                     None => missed_by.push(o),
                 }
             }
@@ -1405,6 +1427,7 @@ fn detections(
                 fault_sim_s: sim,
                 delays_s,
                 missed_by,
+                untold,
             }
         })
         .collect()

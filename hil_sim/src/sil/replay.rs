@@ -3,13 +3,25 @@
 //!
 //! Each decision an agent made is in the log as its `Decision` record: the
 //! node, the node it came from, the goal it chose, the pose and sensing it
-//! used, and how far it had heard each peer (the highest sequence number
-//! received from each). The replay rebuilds the agent from its recorded
-//! configuration ([`firmware_agent::agent::Agent`], the very code the
-//! binary runs) and, before each recorded decision, gives it every logged
-//! peer frame up to those sequence numbers (through the same receive-side
-//! loss, which decides per sequence number, so the same frames are lost),
-//! the recorded pose and sensing, and the liveliness changes it knew of.
+//! used, and how far it had heard each peer ([`proto::Heard`]: the peer's
+//! latest boot, and the first and last sequence numbers of that boot it
+//! accepted). The replay rebuilds the agent from its recorded configuration
+//! ([`firmware_agent::agent::Agent`], the very code the binary runs) with
+//! the boot of the recorded decisions, and before each decision gives it
+//! every logged peer frame it had heard by then (through the same
+//! receive-side loss, which decides per boot and sequence number, so the
+//! same frames are lost), the recorded pose and sensing, and the liveliness
+//! changes it knew of.
+//!
+//! **Restarts.** A restarted agent (a new boot in its decision records) is
+//! replayed by a fresh agent of that boot, which is given only what the
+//! new process heard: of each peer, the frames from the first one its
+//! records name on. A restarted peer is followed into its new numbering:
+//! the frames of its earlier boot come first, then those of the new boot
+//! from the first one heard. (Frames of a peer's older boot heard by a
+//! freshly restarted agent in the same instant that peer restarted too are
+//! not given: the record cannot tell them apart.)
+//!
 //! Belief merges are order-free, so the order across senders does not
 //! matter; a strategy whose message handling depends on the interleaving of
 //! senders (DTAP's auctions, CBLS's learning) may replay differently, and
@@ -20,7 +32,7 @@ use std::collections::{BTreeMap, HashMap};
 use firmware_agent::agent::Agent;
 use firmware_agent::config::FleetKeyHex;
 use proto::keys::{AgentTopic, Key, RobotTopic};
-use proto::{AgentId, Body, NodeId};
+use proto::{AgentId, Body, Heard, NodeId};
 use serde::Serialize;
 
 use super::record::Log;
@@ -32,6 +44,8 @@ pub struct ReplayReport {
     pub strategy: String,
     /// Recorded decisions replayed, and how many chose the recorded goal.
     pub decisions: usize,
+    /// The agent's boots among them (1: it never restarted).
+    pub lives: usize,
     pub matched: usize,
     /// The first decision that differed, if any.
     pub first_mismatch: Option<Mismatch>,
@@ -78,19 +92,31 @@ pub enum ReplayError {
     NoDecisions(AgentId),
 }
 
-/// A peer's logged frame: sequence number, topic, bytes.
-type PeerFrame<'a> = (u32, AgentTopic, &'a [u8]);
+/// A peer's logged frame: (boot, sequence number), topic, bytes.
+type PeerFrame<'a> = ((u32, u32), AgentTopic, &'a [u8]);
 
 /// One recorded decision of the replayed agent.
 struct Recorded {
+    /// The boot of the agent that made it.
+    boot: u32,
     time_s: f64,
     node: NodeId,
     previous: NodeId,
     goal: NodeId,
     pose_seq: u32,
     sensed_seq: u32,
-    heard: Vec<u32>,
+    heard: Vec<Heard>,
     gone: u32,
+}
+
+/// Where the replay stands in one peer's frames.
+struct Cursor {
+    /// The next frame to consider.
+    next: usize,
+    /// The current life of the replayed agent has heard nothing of the peer
+    /// yet: frames of the peer's boots before the first one heard are not
+    /// given.
+    fresh: bool,
 }
 
 /// Replays agent `agent` of `log`, whose frames are authenticated with
@@ -110,16 +136,18 @@ pub fn replay(log: &Log, agent: AgentId, key: &FleetKeyHex) -> Result<ReplayRepo
             problem: e.to_string(),
         },
     })?;
-    let setup = config
-        .setup_with_boot(0)
-        .map_err(|source| ReplayError::Config { agent, source })?;
-    let mut live = Agent::new(setup).map_err(|source| ReplayError::Setup { agent, source })?;
+    let start = |boot: u32| {
+        let setup = config
+            .setup_with_boot(boot)
+            .map_err(|source| ReplayError::Config { agent, source })?;
+        Agent::new(setup).map_err(|source| ReplayError::Setup { agent, source })
+    };
 
     // Every sender's frames in sequence order (peer messages to apply, and
     // everything it sent, to find gaps); the agent's own poses, sensings and
     // decisions.
     let mut peer_frames: BTreeMap<AgentId, Vec<PeerFrame>> = BTreeMap::new();
-    let mut sent_seqs: BTreeMap<AgentId, Vec<u32>> = BTreeMap::new();
+    let mut sent_seqs: BTreeMap<(AgentId, u32), Vec<u32>> = BTreeMap::new();
     let mut poses: HashMap<u32, &[u8]> = HashMap::new();
     let mut senses: HashMap<u32, &[u8]> = HashMap::new();
     let mut decisions = Vec::new();
@@ -127,11 +155,13 @@ pub fn replay(log: &Log, agent: AgentId, key: &FleetKeyHex) -> Result<ReplayRepo
         let Ok(msg) = proto::decode(&f.bytes, &fleet_key) else {
             continue;
         };
-        let seq = msg.envelope.seq;
+        let (boot, seq) = (msg.envelope.boot, msg.envelope.seq);
         match f.key {
-            Key::Agent { id, .. } if id == agent => sent_seqs.entry(id).or_default().push(seq),
+            Key::Agent { id, .. } if id == agent => {
+                sent_seqs.entry((id, boot)).or_default().push(seq)
+            }
             Key::Decision { id, .. } if id == agent => {
-                sent_seqs.entry(id).or_default().push(seq);
+                sent_seqs.entry((id, boot)).or_default().push(seq);
                 if let Body::Decision {
                     node,
                     previous,
@@ -143,6 +173,7 @@ pub fn replay(log: &Log, agent: AgentId, key: &FleetKeyHex) -> Result<ReplayRepo
                 } = msg.body
                 {
                     decisions.push(Recorded {
+                        boot,
                         time_s: msg.envelope.time_s,
                         node,
                         previous,
@@ -155,15 +186,15 @@ pub fn replay(log: &Log, agent: AgentId, key: &FleetKeyHex) -> Result<ReplayRepo
                 }
             }
             Key::Agent { id, topic, .. } => {
-                sent_seqs.entry(id).or_default().push(seq);
+                sent_seqs.entry((id, boot)).or_default().push(seq);
                 peer_frames
                     .entry(id)
                     .or_default()
-                    .push((seq, topic, &f.bytes));
+                    .push(((boot, seq), topic, &f.bytes));
             }
-            Key::Decision { id, .. } => sent_seqs.entry(id).or_default().push(seq),
+            Key::Decision { id, .. } => sent_seqs.entry((id, boot)).or_default().push(seq),
             Key::Robot { id, topic, .. } => match topic {
-                RobotTopic::Goal => sent_seqs.entry(id).or_default().push(seq),
+                RobotTopic::Goal => sent_seqs.entry((id, boot)).or_default().push(seq),
                 RobotTopic::Pose if id == agent => {
                     poses.insert(seq, &f.bytes);
                 }
@@ -193,30 +224,60 @@ pub fn replay(log: &Log, agent: AgentId, key: &FleetKeyHex) -> Result<ReplayRepo
         })
         .sum();
 
-    let mut next: BTreeMap<AgentId, usize> = BTreeMap::new();
+    let mut cursors: BTreeMap<AgentId, Cursor> = BTreeMap::new();
+    let mut life: Option<(u32, Agent)> = None;
+    let mut lives = 0;
     let mut frames_applied = 0;
     let mut matched = 0;
     let mut first_mismatch = None;
     for (index, d) in decisions.iter().enumerate() {
+        let live = match &mut life {
+            Some((boot, live)) if *boot == d.boot => live,
+            _ => {
+                lives += 1;
+                for c in cursors.values_mut() {
+                    c.fresh = true;
+                }
+                &mut life.insert((d.boot, start(d.boot)?)).1
+            }
+        };
         live.set_sim_time(d.time_s);
         for (&sender, frames) in &peer_frames {
-            let heard = d.heard.get(usize::from(sender)).copied().unwrap_or(0);
-            let i = next.entry(sender).or_default();
-            while let Some(&(seq, topic, bytes)) = frames.get(*i) {
-                if seq > heard {
+            let heard = d
+                .heard
+                .get(usize::from(sender))
+                .copied()
+                .unwrap_or_default();
+            if heard.last == 0 {
+                continue;
+            }
+            let cursor = cursors.entry(sender).or_insert(Cursor {
+                next: 0,
+                fresh: true,
+            });
+            while let Some(&((boot, seq), topic, bytes)) = frames.get(cursor.next) {
+                if (boot, seq) > (heard.boot, heard.last) {
                     break;
                 }
-                live.on_peer_frame(sender, topic, bytes);
-                frames_applied += 1;
-                *i += 1;
+                cursor.next += 1;
+                let in_this_life = if boot == heard.boot {
+                    seq >= heard.first
+                } else {
+                    !cursor.fresh
+                };
+                if in_this_life {
+                    live.on_peer_frame(sender, topic, bytes);
+                    frames_applied += 1;
+                }
             }
+            cursor.fresh = false;
         }
         for peer in 0..config.fleet_size as AgentId {
             let bit = 1u32 << peer;
             let now_gone = d.gone & bit != 0;
             let was_gone = live.gone_mask() & bit != 0;
             if now_gone && !was_gone {
-                live.on_peer_down(peer);
+                live.set_peer_lost_for_replay(peer);
             } else if !now_gone && was_gone {
                 live.on_peer_up(peer);
             }
@@ -242,10 +303,12 @@ pub fn replay(log: &Log, agent: AgentId, key: &FleetKeyHex) -> Result<ReplayRepo
             });
         }
     }
+    let strategy = life.map_or_else(String::new, |(_, live)| live.strategy_name().to_string());
     Ok(ReplayReport {
         agent,
-        strategy: live.strategy_name().to_string(),
+        strategy,
         decisions: decisions.len(),
+        lives,
         matched,
         first_mismatch,
         frames_applied,
