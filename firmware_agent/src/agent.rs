@@ -249,9 +249,12 @@ pub struct Agent {
     robot_windows: [ReplayWindow; 3],
     key: FleetKey,
     boot: u32,
-    /// Peers believed lost (bit per id), and peers whose token was seen.
+    /// Peers believed lost (bit per id), peers whose token was seen, and
+    /// peers whose token vanished and has not come back (believed lost or
+    /// not: the notice may have been dropped by the injected loss).
     gone: u32,
     alive: u32,
+    down: u32,
     /// Next due time of the state message, digest and telemetry.
     due: [f64; 3],
     settle_at: Option<f64>,
@@ -365,6 +368,7 @@ impl Agent {
             boot: setup.boot,
             gone: 0,
             alive: 0,
+            down: 0,
             // Each task at the first poll; "no digests" never.
             due: [
                 f64::NEG_INFINITY,
@@ -669,15 +673,19 @@ impl Agent {
         }
     }
 
-    /// Peer `peer`'s liveliness token appeared.
+    /// Peer `peer`'s liveliness token appeared: back, if it had vanished
+    /// (whether or not the notice of that got through the injected loss).
     pub fn on_peer_up(&mut self, peer: AgentId) -> Option<Notice> {
         let bit = self.peer_bit(peer)?;
         self.alive |= bit;
-        if self.gone & bit == 0 {
+        let was_down = self.down & bit != 0;
+        self.down &= !bit;
+        if self.gone & bit != 0 {
+            self.gone &= !bit;
+            self.belief.revive(peer);
+        } else if !was_down {
             return None;
         }
-        self.gone &= !bit;
-        self.belief.revive(peer);
         Some(Notice::PeerBack {
             peer,
             now: self.now(),
@@ -693,9 +701,10 @@ impl Agent {
     pub fn on_peer_down(&mut self, peer: AgentId) -> Option<Notice> {
         let bit = self.peer_bit(peer)?;
         self.alive &= !bit;
-        if self.gone & bit != 0 {
+        if self.gone & bit != 0 || self.down & bit != 0 {
             return None;
         }
+        self.down |= bit;
         let now = self.now();
         if let Some(loss) = self.loss.as_mut() {
             let (boot, top) = self.peer_windows[usize::from(peer)]
@@ -799,16 +808,21 @@ impl Agent {
         }
     }
 
+    /// Starts a replayed agent's patrol at `now`, the time of the first
+    /// frame its recorded boot sent (what `start` sent at its first pose),
+    /// before any peer frame is given to it: the belief starts then, as it
+    /// did in the recorded run, and the peers' news merges onto it.
+    pub fn start_for_replay(&mut self, now: f64) {
+        self.set_sim_time(now);
+        self.start_belief(now);
+    }
+
     /// Replays one recorded decision: the robot reached `node` from
     /// `previous` at `now` (frames heard before it already given to the
-    /// agent); returns the goal the strategy chooses.
+    /// agent, [`start_for_replay`](Self::start_for_replay) called once
+    /// first); returns the goal the strategy chooses.
     pub fn replay_decision(&mut self, node: NodeId, previous: Option<NodeId>, now: f64) -> NodeId {
         self.sim_time = Some(now);
-        if self.nav.is_none() {
-            // The recorded robots start on their nodes, so the patrol
-            // started at the first decision.
-            self.start_belief(now);
-        }
         self.nav = Some(Nav {
             at: previous.unwrap_or(node),
             previous,
@@ -1713,6 +1727,13 @@ mod tests {
         assert_eq!(deaf.gone_mask(), 0);
         assert!(!deaf.belief().peers()[3].gone);
         assert_eq!(deaf.counters().msgs_dropped, 1);
+        // The token itself was seen to go and to come back, once each.
+        assert_eq!(deaf.on_peer_down(3), None);
+        assert!(matches!(
+            deaf.on_peer_up(3),
+            Some(Notice::PeerBack { peer: 3, .. })
+        ));
+        assert_eq!(deaf.on_peer_up(3), None);
         // Half delivered: the draw is the one for the peer's next frame
         // (its boot, the sequence number after the highest heard), so the
         // same agent and history give the same answer, and over many peers'

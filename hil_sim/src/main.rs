@@ -528,12 +528,15 @@ fn replay(a: ReplayArgs) -> Result<(), String> {
                     ))
                     .unwrap_or_default()
             );
+            if let Some(u) = r.first_unverifiable {
+                println!("          from decision #{u} on it may have heard a frame the log lacks");
+            }
         }
     }
-    if reports.iter().all(|r| r.identical()) {
+    if reports.iter().all(|r| r.reproduced_as_far_as_logged()) {
         Ok(())
     } else {
-        Err("the replay did not reproduce every decision".into())
+        Err("the replay did not reproduce every decision whose inputs the log holds".into())
     }
 }
 

@@ -54,7 +54,9 @@ pub fn run_json(cmd: &mut Command) -> serde_json::Value {
 
 /// Replays the recorded SIL run `log` (`hil-sim replay --json`, every
 /// agent) and asserts that every agent with a recorded decision made each
-/// of them again; returns the reports, one per such agent.
+/// of them again, up to the first decision that may rest on a frame the
+/// log lacks (`first_unverifiable`: a frozen peer's frames at its resume);
+/// returns the reports, one per such agent.
 pub fn assert_replays(bin: &Path, log: &Path) -> Vec<serde_json::Value> {
     let replay = run_json(
         Command::new(bin.join("hil-sim"))
@@ -65,7 +67,20 @@ pub fn assert_replays(bin: &Path, log: &Path) -> Vec<serde_json::Value> {
     let reports = replay.as_array().expect("a list of reports").clone();
     for r in &reports {
         assert!(r["decisions"].as_u64().unwrap() > 0, "{r:#}");
-        assert_eq!(r["matched"], r["decisions"], "{r:#}");
+        if r["matched"] != r["decisions"] {
+            let (mismatch, unverifiable) = (
+                r["first_mismatch"]["index"].as_u64(),
+                r["first_unverifiable"].as_u64(),
+            );
+            assert!(
+                unverifiable.is_some_and(|u| mismatch.is_some_and(|m| m >= u)),
+                "a decision the log holds every input of differs: {r:#}"
+            );
+            eprintln!(
+                "replay: agent {} differs after a frame the log lacks: {r}",
+                r["agent"]
+            );
+        }
     }
     reports
 }

@@ -15,6 +15,10 @@
 //! unevenly spaced after the stops) or a fleet that stalled would show as a
 //! node unvisited for longer, or never visited again before the end.
 //!
+//! A second run puts MAGEC through the same campaign at 10 % delivery: it
+//! must recover through its messages, and the replay must make every
+//! decision again, restarted agents included.
+//!
 //! The binaries are the workspace's own (`tests::binaries()`); run
 //! `cargo build --workspace` first after editing them.
 
@@ -47,6 +51,45 @@ const SCENARIO: [&str; 14] = [
 /// seconds (module documentation).
 const REVISIT_BOUND_S: f64 = 240.0;
 
+/// One SIL run at a time in this file: two fleets of seven processes at
+/// 20× on two cores would slow each other past their timing.
+static ONE_FLEET: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+/// Runs `hil-sim sil` with `scenario` at 20× on ports of this run only;
+/// returns its JSON report and the directory of its run log.
+fn campaign_run(scenario: &[&str], name: &str) -> (Value, std::path::PathBuf) {
+    let _one = ONE_FLEET.lock().unwrap_or_else(|e| e.into_inner());
+    let bin = binaries();
+    let dir =
+        std::env::temp_dir().join(format!("magec-e2e-campaign-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    // Ports of this run only (the harness and six agents), away from
+    // tests/sil.rs's 20000–39999 + 6.
+    let port = 40_000 + (std::process::id() % 20_000) as u16;
+    let started = std::time::Instant::now();
+    let sil = run_json(
+        Command::new(bin.join("hil-sim"))
+            .arg("sil")
+            .args(scenario)
+            .args([
+                "--speedup",
+                "20",
+                "--base-port",
+                &port.to_string(),
+                "--json",
+            ])
+            .arg("--agent-bin")
+            .arg(bin.join("firmware-agent"))
+            .arg("--run-dir")
+            .arg(dir.join("run")),
+    );
+    eprintln!(
+        "{name} campaign run: {:.1} s wall",
+        started.elapsed().as_secs_f64()
+    );
+    (sil, dir)
+}
+
 fn f(v: &Value) -> f64 {
     v.as_f64().unwrap_or_else(|| panic!("not a number: {v}"))
 }
@@ -77,32 +120,7 @@ fn the_fleet_recovers_from_the_fault_campaign() {
         "{planned:#}"
     );
 
-    let dir = std::env::temp_dir().join(format!("magec-e2e-campaign-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    // Ports of this run only (the harness and six agents), away from
-    // tests/sil.rs's 20000–39999 + 6.
-    let port = 40_000 + (std::process::id() % 20_000) as u16;
-    let started = std::time::Instant::now();
-    let sil = run_json(
-        Command::new(&hil)
-            .arg("sil")
-            .args(SCENARIO)
-            .args([
-                "--speedup",
-                "20",
-                "--base-port",
-                &port.to_string(),
-                "--json",
-            ])
-            .arg("--agent-bin")
-            .arg(bin.join("firmware-agent"))
-            .arg("--run-dir")
-            .arg(dir.join("run")),
-    );
-    eprintln!(
-        "campaign run: {:.1} s wall",
-        started.elapsed().as_secs_f64()
-    );
+    let (sil, dir) = campaign_run(&SCENARIO, "cyclic");
     let c = &sil["campaign"];
     assert_eq!(c["plan"], planned, "the run's plan is the printed one");
     assert_eq!(sil["sim_s"], 600.0, "{sil:#}");
@@ -251,6 +269,60 @@ fn the_fleet_recovers_from_the_fault_campaign() {
         let id = r["agent"].as_u64().unwrap();
         let lives = 1 + killed.iter().filter(|&&k| k == id).count();
         assert_eq!(r["lives"], lives, "{r:#}");
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// The same campaign with MAGEC, whose motion depends on what it hears
+/// (intents, digests, loss notices) at the default 10 % delivery: the fleet
+/// recovers through its messages, and the replay makes every decision
+/// again, across both restarts, the freezes, the bursts and the clock jump.
+/// No re-visit bound is asserted (none follows from the policy, as it does
+/// from the cyclic tour); every node must be visited again after each
+/// blackout.
+#[test]
+fn magec_recovers_from_the_fault_campaign_through_its_messages() {
+    let mut scenario = SCENARIO;
+    scenario[1] = "magec";
+    scenario[3] = "0.1";
+    let (sil, dir) = campaign_run(&scenario, "magec");
+    let c = &sil["campaign"];
+    assert_eq!(c["injected"], 8, "{:#}", c["faults"]);
+    assert_eq!(sil["crashes"], 0, "{:#}", sil["agents_report"]);
+    let restarts = c["restarts"].as_array().unwrap();
+    assert_eq!(restarts.len(), 2, "{c:#}");
+    for r in restarts {
+        assert_eq!(r["boot"], 2, "{r:#}");
+        assert!(r["decisions_after"].as_u64().unwrap() >= 10, "{r:#}");
+        // Its belief came back from the peers' digests, at 10 % delivery.
+        let caught_up = f(&r["belief"]["caught_up_after_s"]);
+        eprintln!(
+            "magec: agent {} caught up {caught_up:.1} s after its restart",
+            r["agent"]
+        );
+        assert!(caught_up <= 60.0, "{r:#}");
+    }
+    for b in c["blackouts"].as_array().unwrap() {
+        assert!(
+            b["revisit_s"].is_number(),
+            "not every node visited again after {b:#}"
+        );
+    }
+    eprintln!("magec: worst re-visit {} s", c["worst_revisit_s"]);
+    let killed: Vec<u64> = c["plan"]["faults"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|f| f["kind"] == "sigkill")
+        .map(|f| f["agent"].as_u64().unwrap())
+        .collect();
+    let reports = assert_replays(&binaries(), &dir.join("run/run.log"));
+    assert_eq!(reports.len(), 6);
+    for r in &reports {
+        let id = r["agent"].as_u64().unwrap();
+        let lives = 1 + killed.iter().filter(|&&k| k == id).count();
+        assert_eq!(r["lives"], lives, "{r:#}");
+        assert!(r["frames_applied"].as_u64().unwrap() > 1000, "{r:#}");
     }
     std::fs::remove_dir_all(&dir).ok();
 }

@@ -99,8 +99,12 @@ fn six_magec_agents_over_zenoh_survive_sigkill_attrition() {
         "a node unvisited since before the first kill ({worst_now} s at the end)"
     );
 
-    // The same scenario in the fast world gives a time-averaged idleness
-    // within 25 %.
+    // The same scenario in the fast world, with the same information model
+    // (digests every 10 s, liveliness notices, every frame and notice
+    // through the injected loss: docs/sil.md, "Faults"), gives a
+    // time-averaged idleness within 10 % (measured on seeds 0–3: the SIL
+    // from 0.5 % below to 5.9 % above; its robots turn and slow down, the
+    // fast world's do not).
     let fast = run_json(
         Command::new(bin.join("hil-sim"))
             .arg("run")
@@ -112,7 +116,8 @@ fn six_magec_agents_over_zenoh_survive_sigkill_attrition() {
         fast["avg_idleness_s"].as_f64().unwrap(),
     );
     eprintln!("avg_idleness_s: sil {a:.2} s, fast world {b:.2} s");
-    assert!((a - b).abs() <= 0.25 * b, "sil {a} vs fast world {b}");
+    assert_eq!(sil["info"], fast["info"]);
+    assert!((a - b).abs() <= 0.10 * b, "sil {a} vs fast world {b}");
 
     // Every agent's liveliness token went away: at once for the killed ones,
     // withdrawn on SIGTERM by the others.

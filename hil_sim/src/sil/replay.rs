@@ -31,8 +31,9 @@ use std::collections::{BTreeMap, HashMap};
 
 use firmware_agent::agent::Agent;
 use firmware_agent::config::FleetKeyHex;
+use firmware_agent::loss::ReceiveLoss;
 use proto::keys::{AgentTopic, Key, RobotTopic};
-use proto::{AgentId, Body, Heard, NodeId};
+use proto::{AgentId, Body, Envelope, Heard, NodeId};
 use serde::Serialize;
 
 use super::record::Log;
@@ -54,6 +55,11 @@ pub struct ReplayReport {
     /// Sequence numbers a peer used that are missing from the log (the
     /// recorder missed them, or the peer died before they went out).
     pub missing_frames: usize,
+    /// The first decision whose records say the agent may have heard a
+    /// frame the log lacks (a missing sequence number within the heard
+    /// range of a peer's boot): from it on, a difference may come from that
+    /// frame rather than from the decision logic.
+    pub first_unverifiable: Option<usize>,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
@@ -68,6 +74,15 @@ pub struct Mismatch {
 impl ReplayReport {
     pub fn identical(&self) -> bool {
         self.decisions > 0 && self.matched == self.decisions
+    }
+
+    /// Every decision the log holds all the inputs of was made again: no
+    /// difference before [`first_unverifiable`](Self::first_unverifiable).
+    pub fn reproduced_as_far_as_logged(&self) -> bool {
+        self.decisions > 0
+            && self
+                .first_mismatch
+                .is_none_or(|m| self.first_unverifiable.is_some_and(|u| m.index >= u))
     }
 }
 
@@ -147,21 +162,37 @@ pub fn replay(log: &Log, agent: AgentId, key: &FleetKeyHex) -> Result<ReplayRepo
     // everything it sent, to find gaps); the agent's own poses, sensings and
     // decisions.
     let mut peer_frames: BTreeMap<AgentId, Vec<PeerFrame>> = BTreeMap::new();
-    let mut sent_seqs: BTreeMap<(AgentId, u32), Vec<u32>> = BTreeMap::new();
+    // Every logged frame of each sender's boot: sequence number, send time.
+    let mut sent_seqs: BTreeMap<(AgentId, u32), Vec<(u32, f64)>> = BTreeMap::new();
     let mut poses: HashMap<u32, &[u8]> = HashMap::new();
     let mut senses: HashMap<u32, &[u8]> = HashMap::new();
     let mut decisions = Vec::new();
+    // When each boot of the agent started: the time of its first frame.
+    let mut started: BTreeMap<u32, f64> = BTreeMap::new();
     for f in &log.frames {
         let Ok(msg) = proto::decode(&f.bytes, &fleet_key) else {
             continue;
         };
-        let (boot, seq) = (msg.envelope.boot, msg.envelope.seq);
+        let (boot, seq, time_s) = (msg.envelope.boot, msg.envelope.seq, msg.envelope.time_s);
+        let sent_by_agent = match f.key {
+            Key::Agent { id, .. } | Key::Decision { id, .. } => id == agent,
+            Key::Robot {
+                id,
+                topic: RobotTopic::Goal,
+                ..
+            } => id == agent,
+            _ => false,
+        };
+        if sent_by_agent {
+            let t = started.entry(boot).or_insert(msg.envelope.time_s);
+            *t = t.min(msg.envelope.time_s);
+        }
         match f.key {
             Key::Agent { id, .. } if id == agent => {
-                sent_seqs.entry((id, boot)).or_default().push(seq)
+                sent_seqs.entry((id, boot)).or_default().push((seq, time_s))
             }
             Key::Decision { id, .. } if id == agent => {
-                sent_seqs.entry((id, boot)).or_default().push(seq);
+                sent_seqs.entry((id, boot)).or_default().push((seq, time_s));
                 if let Body::Decision {
                     node,
                     previous,
@@ -186,15 +217,17 @@ pub fn replay(log: &Log, agent: AgentId, key: &FleetKeyHex) -> Result<ReplayRepo
                 }
             }
             Key::Agent { id, topic, .. } => {
-                sent_seqs.entry((id, boot)).or_default().push(seq);
+                sent_seqs.entry((id, boot)).or_default().push((seq, time_s));
                 peer_frames
                     .entry(id)
                     .or_default()
                     .push(((boot, seq), topic, &f.bytes));
             }
-            Key::Decision { id, .. } => sent_seqs.entry((id, boot)).or_default().push(seq),
+            Key::Decision { id, .. } => {
+                sent_seqs.entry((id, boot)).or_default().push((seq, time_s))
+            }
             Key::Robot { id, topic, .. } => match topic {
-                RobotTopic::Goal => sent_seqs.entry((id, boot)).or_default().push(seq),
+                RobotTopic::Goal => sent_seqs.entry((id, boot)).or_default().push((seq, time_s)),
                 RobotTopic::Pose if id == agent => {
                     poses.insert(seq, &f.bytes);
                 }
@@ -212,17 +245,42 @@ pub fn replay(log: &Log, agent: AgentId, key: &FleetKeyHex) -> Result<ReplayRepo
     for frames in peer_frames.values_mut() {
         frames.sort_by_key(|f| f.0);
     }
-    let missing_frames = sent_seqs
-        .values_mut()
-        .map(|s| {
-            s.sort_unstable();
-            s.dedup();
-            let (Some(&lo), Some(&hi)) = (s.first(), s.last()) else {
-                return 0;
-            };
-            (hi - lo + 1) as usize - s.len()
-        })
-        .sum();
+    // The sequence numbers missing from each sender boot's logged run, and
+    // of them those the agent may have heard: all of them, but where its
+    // injected loss is memoryless (Bernoulli, the SIL's default), those
+    // whose draw delivers them (judged at the time of the logged frame
+    // before the gap, for the loss windows).
+    let mut probe = config
+        .fault_injection
+        .as_ref()
+        .filter(|f| matches!(f.loss, firmware_agent::loss::LossModel::Bernoulli { .. }))
+        .map(|f| {
+            ReceiveLoss::new(f.loss.clone(), f.seed, agent, config.fleet_size)
+                .with_windows(f.windows.clone())
+        });
+    let mut missing_frames = 0;
+    let mut gaps: BTreeMap<(AgentId, u32), Vec<u32>> = BTreeMap::new();
+    for (&(sender, boot), s) in &mut sent_seqs {
+        s.sort_unstable_by_key(|f| f.0);
+        s.dedup_by_key(|f| f.0);
+        for w in s.windows(2) {
+            let ((before, time_s), (after, _)) = (w[0], w[1]);
+            for seq in before.saturating_add(1)..after {
+                missing_frames += 1;
+                let env = Envelope {
+                    fleet: config.fleet,
+                    sender,
+                    boot,
+                    seq,
+                    time_s,
+                };
+                if sender != agent && probe.as_mut().is_none_or(|p| p.delivers_message(&env)) {
+                    gaps.entry((sender, boot)).or_default().push(seq);
+                }
+            }
+        }
+    }
+    let mut first_unverifiable = None;
 
     let mut cursors: BTreeMap<AgentId, Cursor> = BTreeMap::new();
     let mut life: Option<(u32, Agent)> = None;
@@ -238,7 +296,9 @@ pub fn replay(log: &Log, agent: AgentId, key: &FleetKeyHex) -> Result<ReplayRepo
                 for c in cursors.values_mut() {
                     c.fresh = true;
                 }
-                &mut life.insert((d.boot, start(d.boot)?)).1
+                let mut fresh = start(d.boot)?;
+                fresh.start_for_replay(started.get(&d.boot).copied().unwrap_or(d.time_s));
+                &mut life.insert((d.boot, fresh)).1
             }
         };
         live.set_sim_time(d.time_s);
@@ -250,6 +310,13 @@ pub fn replay(log: &Log, agent: AgentId, key: &FleetKeyHex) -> Result<ReplayRepo
                 .unwrap_or_default();
             if heard.last == 0 {
                 continue;
+            }
+            let unlogged = gaps.get(&(sender, heard.boot)).is_some_and(|g| {
+                g.iter()
+                    .any(|&seq| (heard.first..=heard.last).contains(&seq))
+            });
+            if unlogged && first_unverifiable.is_none() {
+                first_unverifiable = Some(index);
             }
             let cursor = cursors.entry(sender).or_insert(Cursor {
                 next: 0,
@@ -313,5 +380,6 @@ pub fn replay(log: &Log, agent: AgentId, key: &FleetKeyHex) -> Result<ReplayRepo
         first_mismatch,
         frames_applied,
         missing_frames,
+        first_unverifiable,
     })
 }
