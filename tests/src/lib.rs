@@ -84,3 +84,25 @@ pub fn assert_replays(bin: &Path, log: &Path) -> Vec<serde_json::Value> {
     }
     reports
 }
+
+/// `hil-sim sil` with `scenario` at 20×, the workspace's own agent binary,
+/// harness and agents on the ports from `base_port` on, its run log in
+/// `run_dir`, printing JSON; callers add their own flags.
+pub fn sil_command(scenario: &[&str], base_port: u16, run_dir: &Path) -> Command {
+    let bin = binaries();
+    let mut cmd = Command::new(bin.join("hil-sim"));
+    cmd.arg("sil")
+        .args(scenario)
+        .args([
+            "--speedup",
+            "20",
+            "--base-port",
+            &base_port.to_string(),
+            "--json",
+        ])
+        .arg("--agent-bin")
+        .arg(bin.join("firmware-agent"))
+        .arg("--run-dir")
+        .arg(run_dir);
+    cmd
+}

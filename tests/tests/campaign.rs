@@ -25,7 +25,7 @@
 use std::process::Command;
 
 use serde_json::Value;
-use tests::{assert_replays, binaries, run_json};
+use tests::{assert_replays, binaries, run_json, sil_command};
 
 const SCENARIO: [&str; 14] = [
     "--strategy",
@@ -59,7 +59,6 @@ static ONE_FLEET: std::sync::Mutex<()> = std::sync::Mutex::new(());
 /// returns its JSON report and the directory of its run log.
 fn campaign_run(scenario: &[&str], name: &str) -> (Value, std::path::PathBuf) {
     let _one = ONE_FLEET.lock().unwrap_or_else(|e| e.into_inner());
-    let bin = binaries();
     let dir =
         std::env::temp_dir().join(format!("magec-e2e-campaign-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
@@ -67,27 +66,37 @@ fn campaign_run(scenario: &[&str], name: &str) -> (Value, std::path::PathBuf) {
     // tests/sil.rs's 20000–39999 + 6.
     let port = 40_000 + (std::process::id() % 20_000) as u16;
     let started = std::time::Instant::now();
-    let sil = run_json(
-        Command::new(bin.join("hil-sim"))
-            .arg("sil")
-            .args(scenario)
-            .args([
-                "--speedup",
-                "20",
-                "--base-port",
-                &port.to_string(),
-                "--json",
-            ])
-            .arg("--agent-bin")
-            .arg(bin.join("firmware-agent"))
-            .arg("--run-dir")
-            .arg(dir.join("run")),
-    );
+    let sil = run_json(&mut sil_command(scenario, port, &dir.join("run")));
     eprintln!(
         "{name} campaign run: {:.1} s wall",
         started.elapsed().as_secs_f64()
     );
     (sil, dir)
+}
+
+/// The agents a campaign plan SIGKILLs (and restarts), in plan order.
+fn killed_agents(plan: &Value) -> Vec<u64> {
+    plan["faults"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|f| f["kind"] == "sigkill")
+        .map(|f| f["agent"].as_u64().unwrap())
+        .collect()
+}
+
+/// The run in `dir` replays to the same decisions ([`assert_replays`]), the
+/// killed agents' later lives by agents of their later boots; returns the
+/// six reports.
+fn assert_campaign_replays(dir: &std::path::Path, killed: &[u64]) -> Vec<Value> {
+    let reports = assert_replays(&binaries(), &dir.join("run/run.log"));
+    assert_eq!(reports.len(), 6);
+    for r in &reports {
+        let id = r["agent"].as_u64().unwrap();
+        let lives = 1 + killed.iter().filter(|&&k| k == id).count();
+        assert_eq!(r["lives"], lives, "{r:#}");
+    }
+    reports
 }
 
 fn f(v: &Value) -> f64 {
@@ -130,13 +139,7 @@ fn the_fleet_recovers_from_the_fault_campaign() {
     assert_eq!(c["injected"], 8, "{:#}", c["faults"]);
     assert_eq!(sil["crashes"], 0, "{:#}", sil["agents_report"]);
     assert_eq!(c["crashes"], 0);
-    let killed: Vec<u64> = planned["faults"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .filter(|f| f["kind"] == "sigkill")
-        .map(|f| f["agent"].as_u64().unwrap())
-        .collect();
+    let killed = killed_agents(&planned);
     assert_eq!(killed.len(), 2);
     for a in sil["agents_report"].as_array().unwrap() {
         let id = a["id"].as_u64().unwrap();
@@ -261,15 +264,7 @@ fn the_fleet_recovers_from_the_fault_campaign() {
         l["frames"], l["missing"], l["unlogged"]
     );
 
-    // The run replays to the same decisions, the killed agents' second
-    // lives by agents of their second boot.
-    let reports = assert_replays(&bin, &dir.join("run/run.log"));
-    assert_eq!(reports.len(), 6);
-    for r in &reports {
-        let id = r["agent"].as_u64().unwrap();
-        let lives = 1 + killed.iter().filter(|&&k| k == id).count();
-        assert_eq!(r["lives"], lives, "{r:#}");
-    }
+    assert_campaign_replays(&dir, &killed);
     std::fs::remove_dir_all(&dir).ok();
 }
 
@@ -309,19 +304,7 @@ fn magec_recovers_from_the_fault_campaign_through_its_messages() {
         );
     }
     eprintln!("magec: worst re-visit {} s", c["worst_revisit_s"]);
-    let killed: Vec<u64> = c["plan"]["faults"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .filter(|f| f["kind"] == "sigkill")
-        .map(|f| f["agent"].as_u64().unwrap())
-        .collect();
-    let reports = assert_replays(&binaries(), &dir.join("run/run.log"));
-    assert_eq!(reports.len(), 6);
-    for r in &reports {
-        let id = r["agent"].as_u64().unwrap();
-        let lives = 1 + killed.iter().filter(|&&k| k == id).count();
-        assert_eq!(r["lives"], lives, "{r:#}");
+    for r in assert_campaign_replays(&dir, &killed_agents(&c["plan"])) {
         assert!(r["frames_applied"].as_u64().unwrap() > 1000, "{r:#}");
     }
     std::fs::remove_dir_all(&dir).ok();

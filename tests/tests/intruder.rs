@@ -9,9 +9,9 @@
 
 use std::process::{Command, Stdio};
 
-use tests::{binaries, output_json as json};
+use tests::{binaries, output_json as json, sil_command};
 
-const SCENARIO: [&str; 12] = [
+const SCENARIO: [&str; 10] = [
     "--strategy",
     "magec",
     "--duration",
@@ -22,22 +22,12 @@ const SCENARIO: [&str; 12] = [
     "1.0",
     "--seed",
     "0",
-    "--speedup",
-    "20",
 ];
 const AGENTS: usize = 6;
 
-fn sil(bin: &std::path::Path, dir: &std::path::Path, port: u16) -> Command {
-    let mut cmd = Command::new(bin.join("hil-sim"));
-    cmd.arg("sil")
-        .args(SCENARIO)
-        .args(["--base-port", &port.to_string(), "--json"])
-        .arg("--agent-bin")
-        .arg(bin.join("firmware-agent"))
-        .arg("--run-dir")
-        .arg(dir.join("run"))
-        .arg("--out")
-        .arg(dir.join("out"));
+fn sil(dir: &std::path::Path, port: u16) -> Command {
+    let mut cmd = sil_command(&SCENARIO, port, &dir.join("run"));
+    cmd.arg("--out").arg(dir.join("out"));
     cmd
 }
 
@@ -56,12 +46,12 @@ fn an_intruder_without_the_key_changes_nothing_and_every_attack_is_refused() {
     let port = 41_000 + (std::process::id() % 9_000) as u16;
 
     let clean = json(
-        sil(&bin, &root.join("clean"), port).output().unwrap(),
+        sil(&root.join("clean"), port).output().unwrap(),
         "clean run",
     );
 
     let attacked_port = port + 10;
-    let run = sil(&bin, &root.join("attacked"), attacked_port)
+    let run = sil(&root.join("attacked"), attacked_port)
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()

@@ -8,7 +8,7 @@
 
 use std::process::Command;
 
-use tests::{assert_replays, binaries, run_json};
+use tests::{assert_replays, binaries, run_json, sil_command};
 
 const SCENARIO: [&str; 10] = [
     "--strategy",
@@ -31,20 +31,7 @@ fn six_magec_agents_over_zenoh_survive_sigkill_attrition() {
     // Ports of this run only (the harness and six agents), away from other runs.
     let port = 20_000 + (std::process::id() % 20_000) as u16;
     let sil = run_json(
-        Command::new(bin.join("hil-sim"))
-            .arg("sil")
-            .args(SCENARIO)
-            .args([
-                "--speedup",
-                "20",
-                "--base-port",
-                &port.to_string(),
-                "--json",
-            ])
-            .arg("--agent-bin")
-            .arg(bin.join("firmware-agent"))
-            .arg("--run-dir")
-            .arg(dir.join("run"))
+        sil_command(&SCENARIO, port, &dir.join("run"))
             .arg("--out")
             .arg(dir.join("out")),
     );
