@@ -1361,11 +1361,15 @@ mod tests {
     }
 
     fn frame(sender: AgentId, seq: u32, t: f64, body: Body) -> Vec<u8> {
+        frame_of_boot(sender, 1, seq, t, body)
+    }
+
+    fn frame_of_boot(sender: AgentId, boot: u32, seq: u32, t: f64, body: Body) -> Vec<u8> {
         let msg = Message {
             envelope: Envelope {
                 fleet: 1,
                 sender,
-                boot: 1,
+                boot,
                 seq,
                 time_s: t,
             },
@@ -1715,7 +1719,7 @@ mod tests {
     fn the_injected_loss_drops_liveliness_notices_like_frames() {
         // Nothing delivered: the token's loss is logged, the belief and the
         // strategy are not told, and the drop is counted.
-        let mut deaf = agent("magec", 0.0);
+        let mut deaf = agent("cr", 0.0);
         assert!(matches!(
             deaf.on_peer_down(3),
             Some(Notice::PeerLost {
@@ -1738,19 +1742,26 @@ mod tests {
         // (its boot, the sequence number after the highest heard), so the
         // same agent and history give the same answer, and over many peers'
         // histories about half the notices get through.
-        let told = |heard: u32| {
-            let mut a = agent("magec", 0.5);
-            for seq in 1..=heard {
-                let body = Body::Visit {
-                    node: 3,
-                    time_s: 1.0,
-                };
-                a.on_peer_frame(2, AgentTopic::Visit, &frame(2, seq, 1.0, body));
-            }
-            matches!(a.on_peer_down(2), Some(Notice::PeerLost { told: true, .. }))
+        // One agent, peer 2 restarting 200 times: each boot's first frame,
+        // then its token goes and comes back.
+        let told = || {
+            let mut a = agent("cr", 0.5);
+            (1..=200)
+                .map(|boot| {
+                    let body = Body::Visit {
+                        node: 3,
+                        time_s: 1.0,
+                    };
+                    a.on_peer_frame(2, AgentTopic::Visit, &frame_of_boot(2, boot, 1, 1.0, body));
+                    let told =
+                        matches!(a.on_peer_down(2), Some(Notice::PeerLost { told: true, .. }));
+                    a.on_peer_up(2);
+                    told
+                })
+                .collect::<Vec<bool>>()
         };
-        let runs: Vec<bool> = (0..200).map(told).collect();
-        assert_eq!(runs, (0..200).map(told).collect::<Vec<_>>());
+        let runs = told();
+        assert_eq!(runs, told());
         let delivered = runs.iter().filter(|&&t| t).count();
         assert!((70..=130).contains(&delivered), "{delivered} of 200");
     }
