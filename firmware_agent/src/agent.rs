@@ -1682,7 +1682,7 @@ mod tests {
         let digests = |period: f64| {
             let config: AgentConfig = serde_json::from_str(&format!(
                 r#"{{"fleet": 1, "agent": 0, "fleet_size": 6, "map": "cumberland", "fleet_key": "{KEY_HEX}",
-                    "strategy": "cyclic", "clock": "sim", "digest_period_s": {period}}}"#
+                    "strategy": "cr", "clock": "sim", "digest_period_s": {period}}}"#
             ))
             .unwrap();
             let mut a = Agent::new(config.setup().unwrap()).unwrap();
