@@ -142,9 +142,14 @@ if [ "$mode" = test ]; then
     # decision under qemu. Measured cold on 2 cores: 1 563 s of build with
     # opt-level 2 against 356 s with 0, and the qemu run 35 s against
     # 136 s. tract-linalg's matrix kernels are assembly either way, so the
-    # parity decision runs the same kernels as the onboard binary.
+    # parity decision runs the same kernels as the onboard binary. Two small
+    # crates keep opt-level 2: sha2 (every frame's HMAC) and proptest, which
+    # unoptimised made proto's property tests take 111 s under qemu
+    # against 13 s.
     "${cargo[@]}" test --locked --target "$target" \
         --config 'profile.dev.package."*".opt-level=0' \
+        --config 'profile.dev.package.sha2.opt-level=2' \
+        --config 'profile.dev.package.proptest.opt-level=2' \
         -p proto -p firmware_agent --lib --test onboard_parity
     echo "== $target tests (build and qemu run) in $(( $(date +%s) - t1 )) s"
     exit 0
