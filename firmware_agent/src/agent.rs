@@ -174,8 +174,9 @@ pub struct Counters {
     pub msgs_in: u64,
     /// Frames queued for publication.
     pub msgs_out: u64,
-    /// Peer messages lost on purpose (fault injection) or evicted from a full
-    /// receive ring (reported by the link, [`Agent::note_ring_overflow`]).
+    /// Peer messages (and liveliness notices) lost on purpose (fault
+    /// injection) or evicted from a full receive ring (reported by the
+    /// link, [`Agent::note_ring_overflow`]).
     pub msgs_dropped: u64,
     /// Frames refused, for any reason: the three counters below, or
     /// malformed under a valid tag (another protocol version, a body on the

@@ -185,20 +185,6 @@ impl StrategyKind {
         }
     }
 
-    /// Whether the rule talks to its peers (and so suffers from message loss).
-    pub fn communicates(self) -> bool {
-        matches!(
-            self,
-            StrategyKind::Gbs
-                | StrategyKind::Sebs
-                | StrategyKind::Cbls
-                | StrategyKind::Dtag
-                | StrategyKind::Dtap
-                | StrategyKind::Ahpa
-                | StrategyKind::Magec
-        )
-    }
-
     /// Parses a command-line name.
     pub fn parse(name: &str) -> Result<StrategyKind, UnknownStrategy> {
         StrategyKind::ALL

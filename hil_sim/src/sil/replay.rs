@@ -167,26 +167,11 @@ pub fn replay(log: &Log, agent: AgentId, key: &FleetKeyHex) -> Result<ReplayRepo
     let mut poses: HashMap<u32, &[u8]> = HashMap::new();
     let mut senses: HashMap<u32, &[u8]> = HashMap::new();
     let mut decisions = Vec::new();
-    // When each boot of the agent started: the time of its first frame.
-    let mut started: BTreeMap<u32, f64> = BTreeMap::new();
     for f in &log.frames {
         let Ok(msg) = proto::decode(&f.bytes, &fleet_key) else {
             continue;
         };
         let (boot, seq, time_s) = (msg.envelope.boot, msg.envelope.seq, msg.envelope.time_s);
-        let sent_by_agent = match f.key {
-            Key::Agent { id, .. } | Key::Decision { id, .. } => id == agent,
-            Key::Robot {
-                id,
-                topic: RobotTopic::Goal,
-                ..
-            } => id == agent,
-            _ => false,
-        };
-        if sent_by_agent {
-            let t = started.entry(boot).or_insert(msg.envelope.time_s);
-            *t = t.min(msg.envelope.time_s);
-        }
         match f.key {
             Key::Agent { id, .. } if id == agent => {
                 sent_seqs.entry((id, boot)).or_default().push((seq, time_s))
@@ -205,7 +190,7 @@ pub fn replay(log: &Log, agent: AgentId, key: &FleetKeyHex) -> Result<ReplayRepo
                 {
                     decisions.push(Recorded {
                         boot,
-                        time_s: msg.envelope.time_s,
+                        time_s,
                         node,
                         previous,
                         goal,
@@ -245,6 +230,12 @@ pub fn replay(log: &Log, agent: AgentId, key: &FleetKeyHex) -> Result<ReplayRepo
     for frames in peer_frames.values_mut() {
         frames.sort_by_key(|f| f.0);
     }
+    // When each boot of the agent started: the time of the first frame it
+    // sent (`start` sends one at the first pose).
+    let started: BTreeMap<u32, f64> = sent_seqs
+        .range((agent, 0)..=(agent, u32::MAX))
+        .map(|(&(_, boot), s)| (boot, s.iter().map(|f| f.1).fold(f64::INFINITY, f64::min)))
+        .collect();
     // The sequence numbers missing from each sender boot's logged run, and
     // of them those the agent may have heard: all of them, but where its
     // injected loss is memoryless (Bernoulli, the SIL's default), those
@@ -311,11 +302,12 @@ pub fn replay(log: &Log, agent: AgentId, key: &FleetKeyHex) -> Result<ReplayRepo
             if heard.last == 0 {
                 continue;
             }
-            let unlogged = gaps.get(&(sender, heard.boot)).is_some_and(|g| {
-                g.iter()
-                    .any(|&seq| (heard.first..=heard.last).contains(&seq))
-            });
-            if unlogged && first_unverifiable.is_none() {
+            if first_unverifiable.is_none()
+                && gaps.get(&(sender, heard.boot)).is_some_and(|g| {
+                    g.iter()
+                        .any(|&seq| (heard.first..=heard.last).contains(&seq))
+                })
+            {
                 first_unverifiable = Some(index);
             }
             let cursor = cursors.entry(sender).or_insert(Cursor {
