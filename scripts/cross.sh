@@ -9,7 +9,9 @@
 #   thumbv7em-none-eabihf          the `proto` crate (Cortex-M4F/M7: no_std, no alloc)
 # build (default)  builds, prints `file` and the size of the result.
 # test             (Linux targets) runs the proto and firmware_agent unit
-#                  tests and the int8 policy parity test under qemu-user.
+#                  tests and the int8 policy parity test under qemu-user,
+#                  then the onboard binary (build it first) on every model
+#                  file the fuzzer found, through the native test harness.
 #
 # Toolchain: the `cargo` on PATH (rustup's) when its sysroot has TARGET's
 # standard library (`rustup target add TARGET`); otherwise Debian's
@@ -101,6 +103,7 @@ esac
 apt_install "${pkgs[@]}"
 echo "== toolchain: $toolchain ($("${cargo[@]}" --version)); packages ready in $(( $(date +%s) - t0 )) s"
 
+native_target_dir="${CARGO_TARGET_DIR:-target}"
 export CARGO_TARGET_DIR="${CROSS_TARGET_DIR:-${CARGO_TARGET_DIR:-target}-cross}"
 export CARGO_TERM_COLOR="${CARGO_TERM_COLOR:-never}"
 if [ -n "$gnu" ]; then
@@ -152,6 +155,17 @@ if [ "$mode" = test ]; then
         --config 'profile.dev.package.proptest.opt-level=2' \
         -p proto -p firmware_agent --lib --test onboard_parity
     echo "== $target tests (build and qemu run) in $(( $(date +%s) - t1 )) s"
+    # The onboard binary itself (panic = "abort") on each ONNX file that
+    # once made tract panic: refused with a clear error, never an abort
+    # (firmware_agent/tests/onboard_models.rs). The harness is native (the
+    # PATH's cargo and the native target directory, where the test command
+    # built it); only the agent runs under qemu-user.
+    t2=$(date +%s)
+    bin="$CARGO_TARGET_DIR/$target/onboard/firmware-agent"
+    [ -x "$bin" ] || { echo "cross.sh: $bin is missing: run scripts/cross.sh $target build first" >&2; exit 1; }
+    MAGEC_ONBOARD_BIN="$bin" MAGEC_ONBOARD_RUNNER="$qemu -L $qemu_root" CARGO_TARGET_DIR="$native_target_dir" \
+        cargo test --locked -p firmware_agent --test onboard_models -- --ignored
+    echo "== onboard binary on the fuzzer's model files in $(( $(date +%s) - t2 )) s"
     exit 0
 fi
 

@@ -1,20 +1,24 @@
 //! `model_load`: see `magec_fuzz::model_load` (fuzz/src/lib.rs) for what is
 //! checked.
 //!
-//! libfuzzer-sys's `LLVMFuzzerInitialize` first calls
-//! `libfuzzer_sys::initialize`, which installs a panic hook that aborts the
-//! process on *any* panic, and only then runs this target's `init` block. So
-//! a panic inside tract that the loader's `catch_unwind` guard would turn
-//! into a `PolicyError` would still kill the fuzzer. The `init` block below
-//! replaces that hook with one that counts and reports panics but does not
-//! abort: a panic the guard catches is counted (and printed, with a
-//! backtrace, the first time its location is seen); a panic that escapes
-//! the target still ends the run, since libfuzzer-sys's
-//! `LLVMFuzzerTestOneInput` wrapper catches it and aborts, and libFuzzer
-//! saves the input as a crash.
+//! **Panics are crashes**, as on the robot: the onboard build has `panic =
+//! "abort"`, so a panic inside tract that the loader's `catch_unwind` guard
+//! would catch in an unwinding build still kills the agent there.
+//! libfuzzer-sys's `LLVMFuzzerInitialize` installs a panic hook that aborts
+//! the process on *any* panic, caught or not, and by default this target
+//! keeps it: every panic is a crash libFuzzer saves. Build with `-O`
+//! (`cargo fuzz build -O`: no debug assertions or overflow checks, like the
+//! onboard profile) for the robot's semantics exactly; the default build's
+//! overflow checks also report arithmetic that the onboard build wraps.
 //!
-//! The counts by location are printed when the process exits (libFuzzer's
-//! `-runs=N` ends with `exit`), and every tenth panic the running total.
+//! `MAGEC_FUZZ_COUNT_PANICS=1` is the exploring mode: the hook is replaced
+//! by one that counts panics by location (printing the first of each with a
+//! backtrace) and does not abort, so one run finds every panicking place
+//! instead of stopping at the first. A panic that escapes the target still
+//! ends the run (libfuzzer-sys's `LLVMFuzzerTestOneInput` wrapper catches it
+//! and aborts). The counts are printed when the process exits, and every
+//! tenth panic the running total; with `MAGEC_FUZZ_PANIC_DIR=<dir>` the
+//! first input to panic at each new location is written there.
 #![no_main]
 
 use std::cell::RefCell;
@@ -38,6 +42,13 @@ fn panic_dir() -> Option<&'static PathBuf> {
     static DIR: OnceLock<Option<PathBuf>> = OnceLock::new();
     DIR.get_or_init(|| std::env::var_os("MAGEC_FUZZ_PANIC_DIR").map(PathBuf::from))
         .as_ref()
+}
+
+/// Keeps libfuzzer-sys's aborting hook unless `MAGEC_FUZZ_COUNT_PANICS=1`.
+fn init() {
+    if std::env::var_os("MAGEC_FUZZ_COUNT_PANICS").is_some_and(|v| v == "1") {
+        install_counting_hook();
+    }
 }
 
 fn install_counting_hook() {
@@ -97,7 +108,7 @@ extern "C" fn report() {
     }
 }
 
-fuzz_target!(init: install_counting_hook(), |data: &[u8]| {
+fuzz_target!(init: init(), |data: &[u8]| {
     if panic_dir().is_some() {
         INPUT.with_borrow_mut(|input| {
             input.clear();

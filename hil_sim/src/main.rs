@@ -335,6 +335,7 @@ fn sil(a: SilArgs) -> Result<(), String> {
         "detections",
         "latency",
         "frames",
+        "frames_per_s",
         "log_path",
         "speedup_asked",
         "speedup_achieved",
@@ -371,6 +372,11 @@ fn print_sil(out: &SilOutput) {
             l.median_us, l.p99_us, l.samples
         );
     }
+    let f = &out.frames;
+    println!(
+        "  frames per s            {:8.0}    on the fleet's keys ({} in all: {} peer messages, {} decisions, {} goals, {} telemetry, {} from the harness)",
+        out.frames_per_s, f.total, f.peer_messages, f.decisions, f.goals, f.telemetry, f.harness
+    );
     for d in &out.detections {
         let worst = d.delays_s.iter().map(|x| x.1).fold(0.0, f64::max);
         println!(

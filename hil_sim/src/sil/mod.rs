@@ -271,6 +271,9 @@ pub struct SilOutput {
     pub latency: Option<Latency>,
     /// Frames recorded, per family.
     pub frames: FrameCounts,
+    /// Frames on the fleet's keys (`frames.total`) per wall-clock second of
+    /// the simulation loop: the load the fleet puts on its network.
+    pub frames_per_s: f64,
     pub log_path: PathBuf,
     pub speedup_asked: f64,
     pub speedup_achieved: f64,
@@ -1123,6 +1126,7 @@ pub fn run(cfg: &SilConfig) -> Result<SilOutput, SilError> {
         detections,
         latency,
         frames,
+        frames_per_s: frames.total as f64 / loop_wall.max(1e-9),
         log_path,
         speedup_asked: cfg.speedup,
         speedup_achieved: motion_s / loop_wall.max(1e-9),
