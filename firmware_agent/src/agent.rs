@@ -195,6 +195,9 @@ pub struct Counters {
     pub msgs_ignored: u64,
     /// Frames that could not be queued: the outbox was full.
     pub outbox_overflow: u64,
+    /// Sense frames taken from the robot (`robot/<id>/sense`): 0 where the
+    /// agent computes what the robot senses (a ROS robot's default).
+    pub sense_frames: u64,
     pub decisions: u64,
     /// Goals that were not nodes of the map (the robot waited instead).
     pub invalid_goals: u64,
@@ -648,6 +651,7 @@ impl Agent {
         let Body::Sensed { nodes, peers } = msg.body else {
             return self.refuse(Refusal::Malformed);
         };
+        self.counters.sense_frames += 1;
         self.sensing.seq = msg.envelope.seq;
         self.sensing.nodes = nodes;
         self.sensing.peers = peers;

@@ -423,3 +423,157 @@ fn agent_path(strategy: &str) -> (usize, usize) {
     assert_eq!(agent.counters().msgs_rejected, 0);
     (allocs, decisions)
 }
+
+/// The ROS 2 robot interface's part of every goal, without the network:
+/// the `navigate_to_pose` client's logic ([`NavClient`]) through one goal
+/// (sent, accepted, result asked, SUCCEEDED, reached), the CDR of each
+/// request written into a fixed buffer with its rmw_zenoh attachment, and
+/// the replies and a TF message read. None of it allocates. What the
+/// interface then hands Zenoh does: each query's payload is copied into a
+/// buffer Zenoh owns, and Zenoh's query machinery allocates (once per
+/// goal, result and cancel, not per pose).
+#[test]
+fn the_ros2_goal_path_allocates_nothing_before_zenoh() {
+    use firmware_agent::robot::ros2::msgs::{self, Quat, Stamped, Time, status};
+    use firmware_agent::robot::ros2::nav::{
+        Command, Event, MAX_COMMANDS, NavClient, NavLimits, Outcome, Target,
+    };
+    use firmware_agent::robot::ros2::wire::Attachment;
+    use nalgebra::Point2;
+    use rand::SeedableRng;
+
+    let limits = NavLimits {
+        max_attempts: 3,
+        service_timeout_s: 5.0,
+        result_grace_s: 5.0,
+        retry_delay_s: 2.0,
+        tolerance_m: 0.5,
+    };
+    let target = Target {
+        node: 7,
+        x: 12.5,
+        y: -3.0,
+        yaw: 0.5,
+    };
+    // The robot's replies, as Nav2 writes them, made before counting.
+    let mut result_buf = [0u8; 256];
+    let result = msgs::write_get_result_response(&mut result_buf, status::SUCCEEDED, 0, "")
+        .unwrap()
+        .to_vec();
+    let transform = Stamped {
+        stamp: Time::from_secs(3.0),
+        frame_id: "odom",
+        child: "base_link",
+        x: 12.4,
+        y: -3.0,
+        z: 0.0,
+        q: Quat::from_yaw(0.5),
+    };
+    let mut tf_buf = [0u8; 512];
+    let tf = msgs::write_tf(&mut tf_buf, &[transform]).unwrap().to_vec();
+
+    let mut client = NavClient::new(limits, rand_chacha::ChaCha8Rng::seed_from_u64(7));
+    let (reached, tally) = counted(|| {
+        let mut out: heapless::Vec<Command, MAX_COMMANDS> = heapless::Vec::new();
+        let mut buf = [0u8; 1024];
+        let mut written = 0;
+        let mut reached = None;
+        let mut sequence_number = 0;
+        let far = Some(Point2::new(0.0, 0.0));
+        let there = Some(Point2::new(target.x, target.y));
+        for (k, pose) in [far, far, far, there].into_iter().enumerate() {
+            let now = k as f64;
+            out.clear();
+            if let Some(o) = client.step(Some(target), pose, now, now, &mut out) {
+                reached = Some(o);
+            }
+            for c in &out {
+                sequence_number += 1;
+                let attachment = Attachment {
+                    sequence_number,
+                    source_timestamp_ns: (now * 1e9) as i64,
+                    gid: [3; 16],
+                }
+                .encode();
+                let len = match *c {
+                    Command::SendGoal {
+                        goal_id, target, ..
+                    } => {
+                        let goal = Stamped {
+                            stamp: Time::default(),
+                            frame_id: "map",
+                            child: "",
+                            x: target.x,
+                            y: target.y,
+                            z: 0.0,
+                            q: Quat::from_yaw(target.yaw),
+                        };
+                        msgs::write_send_goal_request(&mut buf, &goal_id, &goal, "")
+                            .unwrap()
+                            .len()
+                    }
+                    Command::GetResult { goal_id, .. } => {
+                        msgs::write_goal_id_request(&mut buf, &goal_id)
+                            .unwrap()
+                            .len()
+                    }
+                    Command::Cancel { goal_id } => {
+                        msgs::write_cancel_request(&mut buf, &goal_id, Time::default())
+                            .unwrap()
+                            .len()
+                    }
+                };
+                written += len + attachment.len();
+                // Nav2's answers to each query.
+                match *c {
+                    Command::SendGoal { query, .. } => {
+                        client.on_event(
+                            Event::SendGoalReply {
+                                query,
+                                accepted: true,
+                            },
+                            now,
+                            now,
+                        );
+                        client.on_event(
+                            Event::QueryDone {
+                                query,
+                                replied: true,
+                            },
+                            now,
+                            now,
+                        );
+                    }
+                    Command::GetResult { query, .. } => {
+                        let (status, _) = msgs::read_get_result_response(&result).unwrap();
+                        client.on_event(Event::ResultReply { query, status }, now, now);
+                        client.on_event(
+                            Event::QueryDone {
+                                query,
+                                replied: true,
+                            },
+                            now,
+                            now,
+                        );
+                    }
+                    Command::Cancel { .. } => {}
+                }
+            }
+            let mut poses = 0;
+            msgs::for_each_transform(&tf, |_| poses += 1).unwrap();
+            assert_eq!(poses, 1);
+        }
+        assert!(written > 0);
+        reached
+    });
+    assert_eq!(
+        reached,
+        Some(Outcome::Reached(target.node)),
+        "the goal was not reached"
+    );
+    println!(
+        "ros2 goal path: {} allocations ({} bytes) for one goal sent, accepted, asked and reached",
+        tally.allocs, tally.bytes
+    );
+    assert_eq!(tally.allocs, 0, "the ROS 2 goal path allocated");
+}

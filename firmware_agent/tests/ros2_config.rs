@@ -52,6 +52,22 @@ fn the_documented_configuration_parses_and_checks() {
 }
 
 #[test]
+fn sense_frames_replace_onboard_perception_when_asked() {
+    let mut doc: serde_json::Value =
+        serde_json::from_str(&documented("<!-- ros2_config.rs: agent-config -->")).unwrap();
+    doc["robot"]["sensing"] = "frames".into();
+    let c: AgentConfig = serde_json::from_value(doc).unwrap();
+    c.check().unwrap();
+    assert_eq!(
+        c.robot.mode(),
+        RobotMode {
+            onboard_perception: false,
+            ..RobotMode::ROS2
+        }
+    );
+}
+
+#[test]
 fn bad_robot_settings_name_the_field() {
     let base = documented("<!-- ros2_config.rs: agent-config -->");
     let cases = [
@@ -132,6 +148,7 @@ fn bad_robot_settings_name_the_field() {
         (r#"{"interface": "ros2", "namespcae": "/r"}"#, "namespcae"),
         (r#"{"interface": "ros3"}"#, "ros3"),
         (r#"{"interface": "ros2", "dialect": "dds"}"#, "dds"),
+        (r#"{"interface": "ros2", "sensing": "camera"}"#, "camera"),
         (r#"{"interface": "magec", "namespace": "/r"}"#, "namespace"),
     ] {
         let mut doc: serde_json::Value = serde_json::from_str(&base).unwrap();

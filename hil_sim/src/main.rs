@@ -5,6 +5,7 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 use firmware_agent::config::FleetKeyHex;
 use firmware_agent::map::{Family, SHIPPED_MAPS, SYNTHETIC_MAPS, shipped};
+use firmware_agent::robot::ros2::Sensing;
 use firmware_agent::strategy::StrategyKind;
 use firmware_agent::tour::{DEFAULT_RESTARTS, FLEET_TOUR_SEED, Tour};
 use std::path::PathBuf;
@@ -101,6 +102,9 @@ struct SilArgs {
     /// With --robot-interface ros2: the wire dialect, `rmw_zenoh` (ROS 2 on rmw_zenoh_cpp, the default) or `ros2dds` (a DDS robot behind zenoh-bridge-ros2dds).
     #[arg(long, value_enum)]
     ros_dialect: Option<RosDialect>,
+    /// With --robot-interface ros2: where the agents' sensing comes from, `onboard` (computed by each agent from its pose, belief and peers' state messages: what a plain ROS robot allows, the default) or `frames` (the harness publishes each robot's sense frames, as for this project's robots: a robot with a perception process beside Nav2).
+    #[arg(long, value_enum)]
+    ros_sensing: Option<RosSensing>,
     /// With --robot-interface ros2: a fault of the simulated Nav2, KIND@FROM:FOR[:ROBOT] in simulated seconds (repeatable); KIND is reject, abort, slow-result, no-attachment, wrong-hash or router-down; without ROBOT, every robot.
     #[arg(long, value_name = "FAULT")]
     nav2_fault: Vec<sil::nav2::Nav2Fault>,
@@ -110,6 +114,12 @@ struct SilArgs {
 enum RobotInterface {
     Magec,
     Ros2,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum RosSensing {
+    Onboard,
+    Frames,
 }
 
 #[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -298,6 +308,10 @@ fn sil(a: SilArgs) -> Result<(), String> {
                     RosDialect::Ros2dds => firmware_agent::robot::ros2::wire::Dialect::Ros2dds,
                 },
                 faults: a.nav2_fault,
+                sensing: match a.ros_sensing.unwrap_or(RosSensing::Onboard) {
+                    RosSensing::Onboard => Sensing::Onboard,
+                    RosSensing::Frames => Sensing::Frames,
+                },
             })
         }
         RobotInterface::Magec if !a.nav2_fault.is_empty() => {
@@ -305,6 +319,9 @@ fn sil(a: SilArgs) -> Result<(), String> {
         }
         RobotInterface::Magec if a.ros_dialect.is_some() => {
             return Err("--ros-dialect needs --robot-interface ros2".into());
+        }
+        RobotInterface::Magec if a.ros_sensing.is_some() => {
+            return Err("--ros-sensing needs --robot-interface ros2".into());
         }
         RobotInterface::Magec => {}
     }

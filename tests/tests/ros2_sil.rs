@@ -5,7 +5,8 @@
 //! faults of the simulated Nav2. Each fault must show in every agent's
 //! telemetry as its named counter and in its log as a `robot_fault` line,
 //! no agent may crash, and the robots must go on patrolling once the faults
-//! are over. A second run goes through the zenoh-bridge-ros2dds dialect.
+//! are over. A second run goes through the zenoh-bridge-ros2dds dialect,
+//! with the robots' sensing as sense frames (`--ros-sensing frames`).
 //!
 //! Short runs (two robots, a few minutes of fleet time at 20×) so that the
 //! suite stays within CI's budget; `docs/ros2.md` gives the figures of the
@@ -153,11 +154,23 @@ fn a_dds_robot_behind_zenoh_bridge_ros2dds_patrols() {
     let out = sil(
         "ros2dds",
         port(100),
-        &["--duration", "150", "--ros-dialect", "ros2dds"],
+        &[
+            "--duration",
+            "150",
+            "--ros-dialect",
+            "ros2dds",
+            "--ros-sensing",
+            "frames",
+        ],
     );
     healthy(&out);
     assert_eq!(out["ros2"]["dialect"], "ros2dds");
     for a in out["agents_report"].as_array().unwrap() {
+        // `robot.sensing = "frames"`: the agents took the robots' sense
+        // frames (the harness publishes them at 2 Hz of fleet time: ~300
+        // in 150 s, of which the last telemetry document has most).
+        let sensed = a["telemetry"]["sense_frames"].as_u64().unwrap();
+        assert!(sensed >= 100, "sense frames taken: {sensed}: {a:#}");
         let robot = &a["telemetry"]["robot"];
         assert_eq!(robot["dialect"], "ros2dds", "{robot:#}");
         assert!(robot["goals_succeeded"].as_u64().unwrap() >= 2, "{robot:#}");
@@ -192,6 +205,10 @@ fn bad_ros2_options_are_refused_naming_them() {
         (
             &["--ros-dialect", "ros2dds"][..],
             "--ros-dialect needs --robot-interface ros2",
+        ),
+        (
+            &["--ros-sensing", "frames"][..],
+            "--ros-sensing needs --robot-interface ros2",
         ),
         (
             &[

@@ -13,7 +13,9 @@
 //!   merge their ROS graphs). Goals go to Nav2's `navigate_to_pose` action,
 //!   the pose comes from TF; a ROS robot publishes nothing like the
 //!   sensing, so the agent computes it onboard from its pose and its peers'
-//!   state messages ([`RobotMode::onboard_perception`]).
+//!   state messages ([`RobotMode::onboard_perception`]), unless
+//!   `robot.sensing = "frames"` says a perception process on the robot
+//!   publishes it as sense frames ([`ros2::Sensing`]).
 //!
 //! The [`Agent`] stays free of I/O: the loop (`main.rs`) calls
 //! [`Robot::step`] on every wake-up, which hands the agent the robot's
@@ -67,7 +69,10 @@ impl RobotSettings {
     pub fn mode(&self) -> RobotMode {
         match self {
             RobotSettings::Magec {} => RobotMode::MAGEC,
-            RobotSettings::Ros2(_) => RobotMode::ROS2,
+            RobotSettings::Ros2(s) => RobotMode {
+                onboard_perception: s.sensing == ros2::Sensing::Onboard,
+                ..RobotMode::ROS2
+            },
         }
     }
 }
@@ -92,6 +97,7 @@ impl RobotMode {
         confirmed_arrival: false,
         onboard_perception: false,
     };
+    /// A ROS 2 robot with the default `robot.sensing = "onboard"`.
     pub const ROS2: RobotMode = RobotMode {
         goal_frames: false,
         confirmed_arrival: true,

@@ -49,7 +49,7 @@ use firmware_agent::inform::{InformationModel, LossNotices};
 use firmware_agent::link::{LinkSettings, zenoh_config};
 use firmware_agent::map::Map;
 use firmware_agent::robot::RobotSettings;
-use firmware_agent::robot::ros2::Ros2Settings;
+use firmware_agent::robot::ros2::{Ros2Settings, Sensing};
 use nalgebra::Point2;
 use proto::keys::{Key, RobotTopic, Wildcard};
 use proto::{
@@ -596,6 +596,12 @@ pub fn run(cfg: &SilConfig) -> Result<SilOutput, SilError> {
         }
     }
     let mut ros_targets: Vec<Option<Point2<f32>>> = vec![None; n];
+    // This project's robots report what they sense; ROS 2 robots only when
+    // their agents read sense frames (`robot.sensing = "frames"`).
+    let sense_frames = cfg
+        .ros2
+        .as_ref()
+        .is_none_or(|plan| plan.sensing == Sensing::Frames);
 
     // Start the agents one at a time, each once the previous ones listen.
     let mut procs: Vec<AgentProcess> = Vec::with_capacity(n);
@@ -922,8 +928,19 @@ pub fn run(cfg: &SilConfig) -> Result<SilOutput, SilError> {
                 publish(key, body, i as AgentId, seq, t, &mut buf);
             }
         }
-        if k % sense_every == 0 && nav2s.is_empty() {
-            let goals = shared.goals.lock().map(|g| g.clone()).unwrap_or_default();
+        if k % sense_every == 0 && sense_frames {
+            let goals = if nav2s.is_empty() {
+                shared.goals.lock().map(|g| g.clone()).unwrap_or_default()
+            } else {
+                // A ROS robot's goal is the node its Nav2 target is on.
+                ros_targets
+                    .iter()
+                    .map(|t| {
+                        let p = (*t)?;
+                        Some((nearest_within(&map, p, VISIT_RADIUS_M)?, p))
+                    })
+                    .collect()
+            };
             for i in (0..n).filter(|&i| robots[i].alive) {
                 let body = sensing(&map, &robots, &goals, &truth, i, sc.obs_radius_m);
                 let key = Key::Robot {
@@ -1268,6 +1285,7 @@ fn agent_configs(cfg: &SilConfig, info: &InformationModel, origins: &[NodeId]) -
                         namespace: nav2::namespace(i as AgentId),
                         router: format!("tcp/127.0.0.1:{}", router_port(cfg.base_port, i)),
                         dialect: plan.dialect,
+                        sensing: plan.sensing,
                         ..Ros2Settings::default()
                     }),
                 },

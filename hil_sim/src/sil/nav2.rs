@@ -29,6 +29,7 @@
 
 use std::sync::{Arc, Mutex};
 
+use firmware_agent::robot::ros2::Sensing;
 use firmware_agent::robot::ros2::msgs::{self, GoalStatus, Quat, Stamped, Time, Uuid, status};
 use firmware_agent::robot::ros2::pose::Pose2;
 use firmware_agent::robot::ros2::wire::{
@@ -75,6 +76,10 @@ pub const MAP_TO_ODOM: Pose2 = Pose2 {
 pub struct Ros2Plan {
     pub dialect: Dialect,
     pub faults: Vec<Nav2Fault>,
+    /// The agents' `robot.sensing`: with `frames` the harness publishes
+    /// each robot's sense frames as it does for this project's robots (a
+    /// perception process on the robot, beside Nav2).
+    pub sensing: Sensing,
 }
 
 /// What one robot's Nav2 did.

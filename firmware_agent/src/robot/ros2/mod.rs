@@ -34,7 +34,7 @@ mod settings;
 mod status;
 pub mod wire;
 
-pub use settings::{DEFAULT_ROUTER, Ros2Settings};
+pub use settings::{DEFAULT_ROUTER, Ros2Settings, Sensing};
 pub use status::{LinkCounters, Ros2Status};
 
 use std::sync::Arc;

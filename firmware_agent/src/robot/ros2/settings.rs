@@ -70,6 +70,28 @@ pub struct Ros2Settings {
     /// The behaviour tree of every goal (empty: Nav2's default).
     #[serde(default)]
     pub behavior_tree: String,
+    /// Where what the robot senses within the observation radius comes
+    /// from: `onboard` (the default) or `frames`.
+    #[serde(default)]
+    pub sensing: Sensing,
+}
+
+/// Where a ROS robot's sensing comes from. ROS and Nav2 have no message
+/// for "the patrol nodes and robots I can see", so by default the agent
+/// computes it; a robot that can perceive its peers (a detector of other
+/// robots, or a fleet tracker) runs a process that publishes it as this
+/// project's sense frames instead.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Sensing {
+    /// Computed by the agent from its pose, its belief and its peers' state
+    /// messages (which arrive through the fleet's lossy radio).
+    #[default]
+    Onboard,
+    /// Read from `magec/<fleet>/robot/<id>/sense` frames on the fleet's
+    /// session, authenticated with the fleet key, as the SIL's simulated
+    /// robots publish them (`proto::Body::Sensed`).
+    Frames,
 }
 
 fn default_router() -> String {
@@ -123,6 +145,7 @@ impl Default for Ros2Settings {
             pose_timeout_s: default_pose_timeout(),
             legacy_attachment: false,
             behavior_tree: String::new(),
+            sensing: Sensing::default(),
         }
     }
 }
