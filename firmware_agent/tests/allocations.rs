@@ -524,39 +524,23 @@ fn the_ros2_goal_path_allocates_nothing_before_zenoh() {
                     }
                 };
                 written += len + attachment.len();
-                // Nav2's answers to each query.
-                match *c {
+                // Nav2's answers to each query, then the query's end.
+                let query = match *c {
                     Command::SendGoal { query, .. } => {
-                        client.on_event(
-                            Event::SendGoalReply {
-                                query,
-                                accepted: true,
-                            },
-                            now,
-                            now,
-                        );
-                        client.on_event(
-                            Event::QueryDone {
-                                query,
-                                replied: true,
-                            },
-                            now,
-                            now,
-                        );
+                        let accepted = true;
+                        client.on_event(Event::SendGoalReply { query, accepted }, now, now);
+                        Some(query)
                     }
                     Command::GetResult { query, .. } => {
                         let (status, _) = msgs::read_get_result_response(&result).unwrap();
                         client.on_event(Event::ResultReply { query, status }, now, now);
-                        client.on_event(
-                            Event::QueryDone {
-                                query,
-                                replied: true,
-                            },
-                            now,
-                            now,
-                        );
+                        Some(query)
                     }
-                    Command::Cancel { .. } => {}
+                    Command::Cancel { .. } => None,
+                };
+                if let Some(query) = query {
+                    let replied = true;
+                    client.on_event(Event::QueryDone { query, replied }, now, now);
                 }
             }
             let mut poses = 0;

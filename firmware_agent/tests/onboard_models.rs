@@ -105,13 +105,24 @@ fn scratch(name: &str) -> PathBuf {
     dir
 }
 
-#[test]
-#[ignore = "needs MAGEC_ONBOARD_BIN, a firmware-agent built with --profile onboard (see the file's doc)"]
-fn every_regression_file_is_refused_with_a_clear_error() {
-    for file in fuzz_dir("regressions") {
+/// Starts the agent on every model file of `fuzz/<kind>/model_load/` in
+/// turn and hands each run to `check` with the file's name.
+fn for_each_model(kind: &str, check: impl Fn(&str, &mut Child)) {
+    for file in fuzz_dir(kind) {
         let name = file.file_name().expect("a file name").to_string_lossy();
         let dir = scratch(&name);
         let mut child = spawn_agent(&file, &dir);
+        check(&name, &mut child);
+        let _ = child.kill();
+        let _ = child.wait();
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
+
+#[test]
+#[ignore = "needs MAGEC_ONBOARD_BIN, a firmware-agent built with --profile onboard (see the file's doc)"]
+fn every_regression_file_is_refused_with_a_clear_error() {
+    for_each_model("regressions", |name, child| {
         let mut stderr = String::new();
         child
             .stderr
@@ -120,7 +131,6 @@ fn every_regression_file_is_refused_with_a_clear_error() {
             .read_to_string(&mut stderr)
             .expect("stderr reads");
         let status = child.wait().expect("the agent is waited for");
-        let _ = std::fs::remove_dir_all(&dir);
         assert_eq!(
             status.signal(),
             None,
@@ -131,21 +141,18 @@ fn every_regression_file_is_refused_with_a_clear_error() {
         let last = stderr.lines().last().unwrap_or_default();
         assert!(
             last.starts_with("firmware-agent: config field `model`: ")
-                && last.contains(name.as_ref())
+                && last.contains(name)
                 && last.contains("not a usable actor graph: "),
             "{name}: the last line names the field, the file and why it is refused:\n{stderr}"
         );
         println!("{name}: {last}");
-    }
+    });
 }
 
 #[test]
 #[ignore = "needs MAGEC_ONBOARD_BIN, a firmware-agent built with --profile onboard (see the file's doc)"]
 fn the_valid_seeds_load_and_the_agent_starts() {
-    for file in fuzz_dir("seeds") {
-        let name = file.file_name().expect("a file name").to_string_lossy();
-        let dir = scratch(&name);
-        let mut child = spawn_agent(&file, &dir);
+    for_each_model("seeds", |name, child| {
         let lines = BufReader::new(child.stderr.take().expect("stderr is piped")).lines();
         let started = Instant::now();
         let mut seen = Vec::new();
@@ -158,10 +165,9 @@ fn the_valid_seeds_load_and_the_agent_starts() {
                 break;
             }
         }
+        // Stopped before the verdict, so a failure leaves no agent running.
         let _ = child.kill();
-        let _ = child.wait();
-        let _ = std::fs::remove_dir_all(&dir);
         assert!(up, "{name}: the agent did not start:\n{}", seen.join("\n"));
         println!("{name}: started");
-    }
+    });
 }
