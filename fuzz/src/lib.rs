@@ -17,6 +17,7 @@ use firmware_agent::observation::{EDGE_FEATURES, NODE_FEATURES};
 use firmware_agent::policy::{Capacity, Model, ObservationView, Policy, PolicyError, Selection};
 use firmware_agent::strategy::StrategyKind;
 use hil_sim::sil::record::{self, Log, Record};
+use hil_sim::view::recording;
 use proto::keys::Key;
 use proto::{FleetKey, MAX_ENCODED_LEN, Message, NodeId};
 
@@ -187,6 +188,32 @@ pub fn replay_log(data: &[u8]) -> Option<Log> {
     assert_eq!(back.events, log.events);
     assert_eq!(back.foreign_frames, 0);
     Some(log)
+}
+
+// ---------------------------------------------------------- recording_read
+
+/// `recording_read`: the MCAP recording reader ([`recording::parse`]) and
+/// the run log taken from a recording ([`record::log_from_recording`]), as
+/// `hil-sim replay` and `hil-sim snapshot` use them. Whatever the bytes, a
+/// typed error or a recording; an error names the file and an offset
+/// within it.
+pub fn recording_read(data: &[u8]) -> Option<Log> {
+    let rec = match recording::parse("fuzz.mcap", data) {
+        Ok(rec) => rec,
+        Err(e) => {
+            let recording::RecordingError::Format { offset, .. } = &e else {
+                panic!("reading memory is not I/O: {e}");
+            };
+            assert!(
+                *offset as usize <= data.len(),
+                "offset {offset} past the end: {e}"
+            );
+            assert!(e.to_string().starts_with("fuzz.mcap: "), "{e}");
+            return None;
+        }
+    };
+    let _ = hil_sim::view::snapshot::moment("fuzz.mcap", &rec, None);
+    record::log_from_recording("fuzz.mcap", &rec).ok()
 }
 
 fn hex(bytes: &[u8]) -> String {

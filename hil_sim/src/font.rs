@@ -8,6 +8,9 @@ use std::sync::OnceLock;
 
 use plotters::style::FontStyle;
 
+/// The family name charts ask for (registered by [`register`]).
+pub const FONT: &str = "sans-serif";
+
 /// Where the font is looked for.
 pub const FONT_PATHS: &[&str] = &[
     "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",

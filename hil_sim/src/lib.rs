@@ -13,6 +13,8 @@
 //! - [`bounds`]: the ideal cyclic figure and the lower bound for a map and
 //!   fleet size;
 //! - [`font`]: the font charts are drawn with;
+//! - [`view`]: watching a fleet: the live Foxglove view, MCAP recordings and
+//!   snapshots;
 //! - [`cli`]: the scenario flags and run reports both command lines share.
 
 pub mod bounds;
@@ -26,4 +28,5 @@ pub mod metrics;
 pub mod procstat;
 pub mod scenario;
 pub mod sil;
+pub mod view;
 pub mod world;

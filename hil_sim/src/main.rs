@@ -21,6 +21,9 @@ use hil_sim::sil::record::read_log;
 use hil_sim::sil::{self, Freeze, SilConfig, SilOutput};
 use std::io::IsTerminal;
 
+mod view_cmd;
+use view_cmd::{MonitorArgs, ScaleArgs, SnapshotArgs};
+
 #[derive(Parser)]
 #[command(
     name = "hil-sim",
@@ -44,6 +47,10 @@ enum Command {
     Experiment(ExperimentArgs),
     /// Attack a running fleet without its key (forged, replayed and malformed frames) and print what was sent, as JSON: for security tests.
     Intruder(IntruderArgs),
+    /// Watch a live fleet read-only and serve it to Foxglove (or Lichtblick) over the Foxglove WebSocket protocol.
+    Monitor(MonitorArgs),
+    /// Draw the fleet at one moment of an MCAP recording as a PNG (graph, idleness colours with a colour bar, robots and goals).
+    Snapshot(SnapshotArgs),
     /// Write a generated patrol graph (`firmware_agent::map::generate`) as a .graph file.
     Generate(GenerateArgs),
     /// List the shipped maps with their size and cyclic tour length.
@@ -66,6 +73,11 @@ struct RunArgs {
     scenario: ScenarioArgs,
     #[command(flatten)]
     report: ReportArgs,
+    /// Record the run as MCAP (the live view's channels: scene, idleness, robots, events; poses at 10 Hz of simulated time), for Foxglove or `hil-sim snapshot`.
+    #[arg(long, value_name = "FILE.mcap")]
+    record: Option<PathBuf>,
+    #[command(flatten)]
+    scale: ScaleArgs,
 }
 
 #[derive(clap::Args)]
@@ -108,6 +120,9 @@ struct SilArgs {
     /// With --robot-interface ros2: a fault of the simulated Nav2, KIND@FROM:FOR[:ROBOT] in simulated seconds (repeatable); KIND is reject, abort, slow-result, no-attachment, wrong-hash or router-down; without ROBOT, every robot.
     #[arg(long, value_name = "FAULT")]
     nav2_fault: Vec<sil::nav2::Nav2Fault>,
+    /// Serve the fleet view live to Foxglove on HOST:PORT while the run goes (the same channels as run.mcap); without a value, 127.0.0.1:8765.
+    #[arg(long, value_name = "HOST:PORT", num_args = 0..=1, default_missing_value = hil_sim::view::sinks::DEFAULT_MONITOR_ADDRESS)]
+    monitor: Option<String>,
 }
 
 #[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -203,7 +218,7 @@ struct IntruderArgs {
 
 #[derive(clap::Args)]
 struct ReplayArgs {
-    /// The run log (run.log in a SIL run directory).
+    /// The run log: run.mcap or run.log in a SIL run directory.
     log: PathBuf,
     /// Which agent to replay (default: every agent).
     #[arg(long)]
@@ -241,6 +256,8 @@ fn main() -> ExitCode {
         Command::Intruder(args) => intruder(args),
         Command::Experiment(args) => experiment(args),
         Command::Generate(args) => generate(args),
+        Command::Monitor(args) => view_cmd::monitor(args),
+        Command::Snapshot(args) => view_cmd::snapshot(args),
         Command::Maps { json } => {
             maps(json);
             Ok(())
@@ -260,9 +277,14 @@ fn run(a: RunArgs) -> Result<(), String> {
         model: a.model,
         ..a.scenario.scenario(a.strategy)
     };
-    let out = scenario
-        .run(a.report.out.is_some())
-        .map_err(|e| e.to_string())?;
+    let series = a.report.out.is_some();
+    let out = match &a.record {
+        None => scenario.run(series).map_err(|e| e.to_string())?,
+        Some(path) => {
+            let map = firmware_agent::map::load(&scenario.map).map_err(|e| e.to_string())?;
+            hil_sim::view::fast::record_run(&scenario, map, series, path, a.scale.scale()?)?
+        }
+    };
     report(&scenario, &out, &a.report)
 }
 
@@ -285,6 +307,14 @@ fn sil(a: SilArgs) -> Result<(), String> {
     cfg.base_port = a.base_port;
     cfg.lease_ms = a.lease_ms;
     cfg.freezes = a.freeze;
+    cfg.monitor = a.monitor;
+    cfg.scale = a.run.scale.scale()?;
+    if a.run.record.is_some() {
+        return Err(
+            "--record is for `hil-sim run`: a SIL run always records run.mcap in its run directory"
+                .into(),
+        );
+    }
     match a.robot_interface {
         RobotInterface::Ros2 => {
             if let Some(f) = a

@@ -291,6 +291,17 @@ impl Scenario {
     /// Runs the scenario on `map`, a map held in memory (`self.map` only
     /// names it).
     pub fn run_on(&self, map: Map, record_series: bool) -> Result<RunOutput, ScenarioError> {
+        self.run_watched(map, record_series, None)
+    }
+
+    /// Runs the scenario on `map`, showing the world to `watch.1` at the
+    /// start and every `watch.0` seconds of simulated time (and at the end).
+    pub fn run_watched(
+        &self,
+        map: Map,
+        record_series: bool,
+        watch: Option<(f64, &mut dyn FnMut(&World<'_>))>,
+    ) -> Result<RunOutput, ScenarioError> {
         let started = Instant::now();
         let (map, plan, starts) = self.prepare_on(map)?;
         let robots = starts
@@ -308,7 +319,19 @@ impl Scenario {
             })
             .collect::<Result<Vec<_>, ScenarioError>>()?;
         let mut world = World::new(&map, self.world_config(record_series), robots);
-        let summary = world.run(self.duration_s);
+        let summary = match watch {
+            None => world.run(self.duration_s),
+            Some((every_s, f)) => {
+                // Steps of `every_s` (a whole number of them up to the end).
+                let steps = (self.duration_s / every_s).ceil().max(1.0) as u64;
+                f(&world);
+                for k in 1..=steps {
+                    world.run_until((k as f64 * every_s).min(self.duration_s));
+                    f(&world);
+                }
+                world.summary()
+            }
+        };
         Ok(RunOutput {
             summary,
             map: map.name().to_string(),

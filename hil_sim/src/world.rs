@@ -395,11 +395,17 @@ impl<'m> World<'m> {
     /// are kept waiting where they are (use [`advance`](World::advance) to
     /// drive them).
     pub fn run(&mut self, duration_s: f64) -> WorldSummary {
-        while let Some(robot) = self.advance(duration_s) {
+        self.run_until(duration_s);
+        self.summary()
+    }
+
+    /// Runs until `until` (time then stands at `until`): a run watched at
+    /// intervals is this in steps (`hil-sim run --record`).
+    pub fn run_until(&mut self, until: f64) {
+        while let Some(robot) = self.advance(until) {
             let here = self.motions[robot].to;
             self.resolve(robot, here, std::iter::empty());
         }
-        self.summary()
     }
 
     /// Advances time until a robot with an external brain needs a decision

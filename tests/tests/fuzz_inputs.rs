@@ -124,6 +124,28 @@ fn replay_log_inputs() {
 }
 
 #[test]
+fn recording_read_inputs() {
+    let (seeds, regressions) = inputs("recording_read");
+    assert!(!seeds.is_empty());
+    for (name, bytes) in &seeds {
+        assert!(
+            checks::recording_read(bytes).is_some(),
+            "{name} does not read"
+        );
+        // Cut anywhere, the same file is an error, never a panic.
+        for cut in [0, 1, 8, bytes.len() / 3, bytes.len() / 2, bytes.len() - 1] {
+            assert!(
+                checks::recording_read(&bytes[..cut]).is_none(),
+                "{name} cut at {cut}"
+            );
+        }
+    }
+    for (_, bytes) in &regressions {
+        let _ = checks::recording_read(bytes);
+    }
+}
+
+#[test]
 fn proto_decode_inputs() {
     let (seeds, regressions) = inputs("proto_decode");
     for (name, bytes) in &seeds {

@@ -23,6 +23,7 @@ use super::aggregate::{BandPoint, Results, Stats};
 use super::store::RunRecord;
 use super::suite::{Group, PlotKind, Setting, Suite};
 use crate::bounds::BoundsCache;
+use crate::font::FONT;
 
 /// A chart written to `plots/`: where the report finds it.
 #[derive(Clone, Debug)]
@@ -57,8 +58,6 @@ pub fn colour(k: StrategyKind) -> RGBColor {
         StrategyKind::Hpcc => RGBColor(128, 0, 0),
     }
 }
-
-const FONT: &str = "sans-serif";
 
 /// A chart's data, whatever the backend.
 enum Chart {
@@ -148,16 +147,7 @@ fn save(dir: &Path, name: &str, size: (u32, u32), chart: &Chart) -> Result<(), S
             render(&root, chart)?;
             root.present()?;
         }
-        // plotters' own PNG writer uses the encoder's default level; the
-        // best level with adaptive filters makes the files about 2× smaller.
-        let file = std::io::BufWriter::new(std::fs::File::create(&png)?);
-        image::codecs::png::PngEncoder::new_with_quality(
-            file,
-            image::codecs::png::CompressionType::Best,
-            image::codecs::png::FilterType::Adaptive,
-        )
-        .write_image(&pixels, size.0, size.1, image::ColorType::Rgb8)?;
-        Ok(())
+        write_png(&png, &pixels, size)
     };
     bitmap().map_err(|e| format!("cannot draw {}: {e}", png.display()))?;
     let vector = || -> Result<(), Box<dyn Error>> {
@@ -167,6 +157,20 @@ fn save(dir: &Path, name: &str, size: (u32, u32), chart: &Chart) -> Result<(), S
         Ok(())
     };
     vector().map_err(|e| format!("cannot draw {}: {e}", svg.display()))
+}
+
+/// Writes RGB `pixels` of `size` as a PNG (every bitmap this crate draws).
+/// plotters' own PNG writer uses the encoder's default level; the best level
+/// with adaptive filters makes the files about 2× smaller.
+pub(crate) fn write_png(png: &Path, pixels: &[u8], size: (u32, u32)) -> Result<(), Box<dyn Error>> {
+    let file = std::io::BufWriter::new(std::fs::File::create(png)?);
+    image::codecs::png::PngEncoder::new_with_quality(
+        file,
+        image::codecs::png::CompressionType::Best,
+        image::codecs::png::FilterType::Adaptive,
+    )
+    .write_image(pixels, size.0, size.1, image::ColorType::Rgb8)?;
+    Ok(())
 }
 
 /// A file-name-safe slug.

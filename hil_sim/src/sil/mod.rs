@@ -65,6 +65,9 @@ use crate::faults::LossModel;
 use crate::kinematics::{KinematicLimits, PoseNoise, Unicycle};
 use crate::metrics::IdlenessTracker;
 use crate::scenario::{RunOutput, Scenario, ScenarioError};
+use crate::view::{
+    self, channels::HarnessEvent, channels::Viewer, scale::IdlenessScale, state::FleetView,
+};
 use crate::world::{Start, WorldSummary, derive_seed};
 use campaign::{CampaignPlan, CampaignReport, FaultKind, InjectedFault, Restart, VisitHistory};
 use fleet::{AgentProcess, Fate, LivenessEvent};
@@ -111,6 +114,12 @@ pub struct SilConfig {
     /// Robots on ROS 2 / Nav2 ([`nav2`]) instead of this project's robot
     /// keys, with the Nav2 faults to inject.
     pub ros2: Option<nav2::Ros2Plan>,
+    /// Also serve the fleet view live to Foxglove on this `HOST:PORT`
+    /// (`hil-sim sil --monitor`); the recording `run.mcap` is written either
+    /// way.
+    pub monitor: Option<String>,
+    /// The idleness colour scale of the view.
+    pub scale: IdlenessScale,
 }
 
 impl SilConfig {
@@ -134,6 +143,8 @@ impl SilConfig {
             campaign: None,
             startup_timeout: Duration::from_secs(60),
             ros2: None,
+            monitor: None,
+            scale: IdlenessScale::default(),
         }
     }
 
@@ -275,6 +286,11 @@ pub struct SilOutput {
     /// the simulation loop: the load the fleet puts on its network.
     pub frames_per_s: f64,
     pub log_path: PathBuf,
+    /// The MCAP recording: the same frames and the fleet view's channels.
+    pub mcap_path: PathBuf,
+    /// Frames the fleet view refused (their tag, body or sender did not
+    /// verify).
+    pub view_refused_frames: u64,
     pub speedup_asked: f64,
     pub speedup_achieved: f64,
     /// Agent processes that crashed (exited on their own or failed to stop).
@@ -352,6 +368,8 @@ pub enum SilError {
     CampaignAgents { plan: usize, scenario: usize },
     #[error("reading back the run log: {0}")]
     Log(String),
+    #[error("fleet view: {0}")]
+    View(String),
     #[error("fleet key: {0}")]
     FleetKey(proto::KeyError),
     #[error(
@@ -512,6 +530,28 @@ pub fn run(cfg: &SilConfig) -> Result<SilOutput, SilError> {
         },
     )
     .map_err(io(format!("create {}", log_path.display())))?;
+    let mcap_path = cfg.out_dir.join("run.mcap");
+    let viewer = Arc::new(Viewer::new(
+        FleetView::new(map.clone(), sc.agents),
+        cfg.fleet,
+        key.clone(),
+        cfg.scale,
+    ));
+    let mcap = view::sinks::record(viewer.context(), &mcap_path)
+        .map_err(|e| SilError::View(e.to_string()))?;
+    run_metadata(&mcap, &mcap_path, cfg, &map, &configs)
+        .map_err(|e| SilError::View(e.to_string()))?;
+    let live = match &cfg.monitor {
+        Some(address) => Some(
+            view::sinks::serve(
+                viewer.context(),
+                address,
+                &format!("hil-sim sil, fleet {}", cfg.fleet),
+            )
+            .map_err(|e| SilError::View(e.to_string()))?,
+        ),
+        None => None,
+    };
 
     let n = sc.agents;
     let shared = Arc::new(Shared {
@@ -542,13 +582,15 @@ pub fn run(cfg: &SilConfig) -> Result<SilOutput, SilError> {
     let tx = recorder.sender();
     let sh = shared.clone();
     let fleet_id = cfg.fleet;
+    let v = viewer.clone();
     let _all = session
         .declare_subscriber(Wildcard::All.to_key_string(fleet_id).as_str())
-        .callback(move |sample| on_frame(&sh, &tx, &sample))
+        .callback(move |sample| on_frame(&sh, &tx, &v, &sample))
         .wait()
         .map_err(zerr)?;
     let sh = shared.clone();
     let tx = recorder.sender();
+    let v = viewer.clone();
     let _alive = session
         .liveliness()
         .declare_subscriber(Wildcard::Alive.to_key_string(fleet_id).as_str())
@@ -566,10 +608,21 @@ pub fn run(cfg: &SilConfig) -> Result<SilOutput, SilError> {
             if let Ok(mut t) = sh.tokens.lock() {
                 t.push((id, up, sh.sim_s()));
             }
+            let now = unix_ns();
+            let event = if up { "token_up" } else { "token_down" };
+            v.token(id, up, now);
+            v.harness_event(
+                &HarnessEvent {
+                    sim_s: sh.sim_s(),
+                    event: event.into(),
+                    agent: Some(id),
+                },
+                now,
+            );
             let _ = tx.send(Record::Event {
-                wall_ns: unix_ns(),
+                wall_ns: now,
                 sim_s: sh.sim_s(),
-                event: if up { "token_up" } else { "token_down" }.into(),
+                event: event.into(),
                 agent: Some(id),
             });
         })
@@ -577,8 +630,17 @@ pub fn run(cfg: &SilConfig) -> Result<SilOutput, SilError> {
         .map_err(zerr)?;
     let events = recorder.sender();
     let event = |event: &str, agent: Option<AgentId>, sim_s: f64| {
+        let now = unix_ns();
+        viewer.harness_event(
+            &HarnessEvent {
+                sim_s,
+                event: event.into(),
+                agent,
+            },
+            now,
+        );
         let _ = events.send(Record::Event {
-            wall_ns: unix_ns(),
+            wall_ns: now,
             sim_s,
             event: event.into(),
             agent,
@@ -887,6 +949,7 @@ pub fn run(cfg: &SilConfig) -> Result<SilOutput, SilError> {
         }
 
         seq = seq.wrapping_add(1);
+        viewer.harness_clock(t, unix_ns());
         publish(
             Key::Clock { fleet: fleet_id },
             Body::Clock { time_s: t },
@@ -951,6 +1014,10 @@ pub fn run(cfg: &SilConfig) -> Result<SilOutput, SilError> {
                 publish(key, body, i as AgentId, seq, t, &mut buf);
             }
         }
+        // The view at the robots' pose rate.
+        if k % pose_every == 0 {
+            viewer.publish(unix_ns());
+        }
         // Pace: simulated time runs `speedup` times the wall clock (the
         // clock jump takes no wall time).
         let target = Duration::from_secs_f64(motion_t / cfg.speedup);
@@ -992,6 +1059,11 @@ pub fn run(cfg: &SilConfig) -> Result<SilOutput, SilError> {
     let _ = recorder
         .finish()
         .map_err(io(format!("write {}", log_path.display())))?;
+    if let Some(server) = live {
+        view::sinks::stop(server);
+    }
+    let view_refused_frames = viewer.refusals().frames;
+    view::sinks::close(mcap, &mcap_path).map_err(|e| SilError::View(e.to_string()))?;
 
     // Reports per agent, from the processes, their logs and telemetry.
     let telemetry = shared
@@ -1145,6 +1217,8 @@ pub fn run(cfg: &SilConfig) -> Result<SilOutput, SilError> {
         frames,
         frames_per_s: frames.total as f64 / loop_wall.max(1e-9),
         log_path,
+        mcap_path,
+        view_refused_frames,
         speedup_asked: cfg.speedup,
         speedup_achieved: motion_s / loop_wall.max(1e-9),
         crashes,
@@ -1294,12 +1368,67 @@ fn agent_configs(cfg: &SilConfig, info: &InformationModel, origins: &[NodeId]) -
         .collect()
 }
 
+/// The recording's metadata: the run (scenario, agents' configurations with
+/// the key redacted, as the JSON-lines log's header), the map (so that a
+/// recording needs nothing beside it) and the versions.
+fn run_metadata(
+    mcap: &view::sinks::Mcap,
+    path: &std::path::Path,
+    cfg: &SilConfig,
+    map: &Map,
+    configs: &[AgentConfig],
+) -> Result<(), view::sinks::SinkError> {
+    let header = Header {
+        version: LOG_VERSION,
+        fleet: cfg.fleet,
+        scenario: serde_json::to_value(&cfg.scenario).unwrap_or_default(),
+        agents: configs.iter().map(AgentConfig::redacted).collect(),
+    };
+    let run = std::collections::BTreeMap::from([
+        (
+            "header".to_string(),
+            serde_json::to_string(&header).unwrap_or_default(),
+        ),
+        ("harness".to_string(), "hil-sim sil".to_string()),
+        ("speedup".to_string(), cfg.speedup.to_string()),
+    ]);
+    view::sinks::metadata(mcap, path, record::RUN_METADATA, run)?;
+    view::sinks::metadata(mcap, path, view::snapshot::MAP_METADATA, map_metadata(map))?;
+    view::sinks::metadata(mcap, path, "magec.versions", versions())
+}
+
+/// A map as recording metadata.
+pub fn map_metadata(map: &Map) -> std::collections::BTreeMap<String, String> {
+    std::collections::BTreeMap::from([
+        ("name".to_string(), map.name().to_string()),
+        (
+            "graph".to_string(),
+            firmware_agent::map::to_graph_format(map),
+        ),
+    ])
+}
+
+/// The versions a recording names.
+pub fn versions() -> std::collections::BTreeMap<String, String> {
+    std::collections::BTreeMap::from([
+        ("hil_sim".to_string(), env!("CARGO_PKG_VERSION").to_string()),
+        ("proto".to_string(), proto::PROTOCOL_VERSION.to_string()),
+        ("log_format".to_string(), LOG_VERSION.to_string()),
+    ])
+}
+
 /// Handles one frame seen on the fleet's keys: record it, and keep what the
 /// harness needs (goals, telemetry, latency, counts).
-fn on_frame(sh: &Shared, tx: &mpsc::Sender<Record>, sample: &zenoh::sample::Sample) {
+fn on_frame(
+    sh: &Shared,
+    tx: &mpsc::Sender<Record>,
+    viewer: &Viewer,
+    sample: &zenoh::sample::Sample,
+) {
     let now = unix_ns();
     let key_text = sample.key_expr().as_str();
     let bytes = sample.payload().to_bytes();
+    viewer.frame(key_text, &bytes, now);
     let _ = tx.send(Record::Frame {
         wall_ns: now,
         sim_s: sh.sim_s(),

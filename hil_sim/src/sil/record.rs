@@ -1,4 +1,6 @@
-//! The run log of a software-in-the-loop run: one JSON object per line.
+//! The run log of a software-in-the-loop run: one JSON object per line,
+//! and reading the same run back from its MCAP recording (`run.mcap`,
+//! written through [`crate::view`]).
 //!
 //! The first line is the header (the scenario and every agent's
 //! configuration, so a replay can rebuild any agent); then one line per frame
@@ -14,12 +16,21 @@ use std::sync::mpsc;
 use std::thread::JoinHandle;
 
 use firmware_agent::config::AgentConfig;
+
+use crate::view::channels::{
+    FRAME_ENCODING, HARNESS_CLOCK_TOPIC, HARNESS_EVENTS_TOPIC, HarnessEvent,
+};
+use crate::view::recording::{self, Recording, RecordingError};
 use proto::keys::Key;
 use proto::{AgentId, FleetId};
 use serde::{Deserialize, Serialize};
 
 /// Version of the log format; the reader refuses others.
 pub const LOG_VERSION: u32 = 1;
+
+/// The MCAP metadata record holding the run's [`Header`] (entry `header`,
+/// JSON).
+pub const RUN_METADATA: &str = "magec.run";
 
 /// The first line.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -141,16 +152,90 @@ pub enum LogError {
     NoHeader { path: String },
     #[error("{path}: log format version {found}, this build reads {LOG_VERSION}")]
     Version { path: String, found: u32 },
+    #[error(transparent)]
+    Recording(#[from] RecordingError),
+    #[error("{path}: {problem}")]
+    Content { path: String, problem: String },
 }
 
-/// Reads a log written by [`Recorder`].
+/// Reads a run log: a JSON-lines log written by [`Recorder`] or an MCAP
+/// recording (told apart by the MCAP magic).
 pub fn read_log(path: &Path) -> Result<Log, LogError> {
     let shown = path.display().to_string();
-    let file = std::fs::File::open(path).map_err(|source| LogError::Io {
+    let bytes = std::fs::read(path).map_err(|source| LogError::Io {
         path: shown.clone(),
         source,
     })?;
-    parse_log(&shown, std::io::BufReader::new(file))
+    if recording::is_mcap(&bytes) {
+        return log_from_recording(&shown, &recording::parse(&shown, &bytes)?);
+    }
+    parse_log(&shown, &bytes[..])
+}
+
+/// The run log inside an MCAP recording: the header from its
+/// [`RUN_METADATA`], the frames from the raw frame channels (each one's
+/// simulated time: the harness clock's latest tick before it), the harness
+/// events from their channel.
+pub fn log_from_recording(path: &str, rec: &Recording) -> Result<Log, LogError> {
+    let content = |problem: String| LogError::Content {
+        path: path.to_string(),
+        problem,
+    };
+    let header = rec
+        .metadata
+        .get(RUN_METADATA)
+        .and_then(|m| m.get("header"))
+        .ok_or_else(|| {
+            content(format!(
+                "no `{RUN_METADATA}` metadata with a `header` (not a hil-sim sil recording)"
+            ))
+        })?;
+    let header: Header =
+        serde_json::from_str(header).map_err(|e| content(format!("its run header: {e}")))?;
+    if header.version != LOG_VERSION {
+        return Err(LogError::Version {
+            path: path.to_string(),
+            found: header.version,
+        });
+    }
+    let mut frames = Vec::new();
+    let mut events = Vec::new();
+    let mut foreign_frames = 0;
+    let mut sim_s = 0.0;
+    for m in &rec.messages {
+        match m.topic.as_str() {
+            HARNESS_CLOCK_TOPIC => {
+                #[derive(Deserialize)]
+                struct Tick {
+                    sim_s: f64,
+                }
+                let tick: Tick = serde_json::from_slice(&m.data)
+                    .map_err(|e| content(format!("a {HARNESS_CLOCK_TOPIC} message: {e}")))?;
+                sim_s = tick.sim_s;
+            }
+            HARNESS_EVENTS_TOPIC => {
+                let e: HarnessEvent = serde_json::from_slice(&m.data)
+                    .map_err(|e| content(format!("a {HARNESS_EVENTS_TOPIC} message: {e}")))?;
+                events.push((m.log_time_ns, e.sim_s, e.event, e.agent));
+            }
+            _ if m.encoding == FRAME_ENCODING => match Key::parse(&m.topic) {
+                Some(key) => frames.push(LoggedFrame {
+                    wall_ns: m.log_time_ns,
+                    sim_s,
+                    key,
+                    bytes: m.data.clone(),
+                }),
+                None => foreign_frames += 1,
+            },
+            _ => {}
+        }
+    }
+    Ok(Log {
+        header,
+        frames,
+        events,
+        foreign_frames,
+    })
 }
 
 /// Parses a log from any reader; `path` names it in errors.
