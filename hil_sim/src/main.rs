@@ -384,6 +384,8 @@ fn sil(a: SilArgs) -> Result<(), String> {
         "frames",
         "frames_per_s",
         "log_path",
+        "mcap_path",
+        "view_refused_frames",
         "speedup_asked",
         "speedup_achieved",
         "crashes",
@@ -448,9 +450,10 @@ fn print_sil(out: &SilOutput) {
         );
     }
     println!(
-        "  crashes {}   run log {}",
+        "  crashes {}   run log {}   recording {}",
         out.crashes,
-        out.log_path.display()
+        out.log_path.display(),
+        out.mcap_path.display()
     );
 }
 

@@ -323,7 +323,8 @@ impl Scenario {
             None => world.run(self.duration_s),
             Some((every_s, f)) => {
                 // Steps of `every_s` (a whole number of them up to the end).
-                let steps = (self.duration_s / every_s).ceil().max(1.0) as u64;
+                // (less a hair, so that 60 s / 0.1 s is 600 steps, not 601).
+                let steps = (self.duration_s / every_s - 1e-9).ceil().max(1.0) as u64;
                 f(&world);
                 for k in 1..=steps {
                     world.run_until((k as f64 * every_s).min(self.duration_s));

@@ -89,13 +89,18 @@ pub fn assert_replays(bin: &Path, log: &Path) -> Vec<serde_json::Value> {
 /// harness and agents on the ports from `base_port` on, its run log in
 /// `run_dir`, printing JSON; callers add their own flags.
 pub fn sil_command(scenario: &[&str], base_port: u16, run_dir: &Path) -> Command {
+    sil_command_at(20.0, scenario, base_port, run_dir)
+}
+
+/// [`sil_command`] at `speedup`.
+pub fn sil_command_at(speedup: f64, scenario: &[&str], base_port: u16, run_dir: &Path) -> Command {
     let bin = binaries();
     let mut cmd = Command::new(bin.join("hil-sim"));
     cmd.arg("sil")
         .args(scenario)
         .args([
             "--speedup",
-            "20",
+            &speedup.to_string(),
             "--base-port",
             &base_port.to_string(),
             "--json",

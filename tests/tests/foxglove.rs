@@ -12,7 +12,7 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use serde_json::Value;
-use tests::{binaries, output_json, run_json, sil_command};
+use tests::{binaries, output_json, run_json, sil_command, sil_command_at};
 
 /// Cumberland, four robots patrolling a cyclic tour, one lost at 30 s.
 const SCENARIO: [&str; 12] = [
@@ -181,7 +181,7 @@ fn a_sil_recording_reads_in_the_mcap_package_replays_and_draws() {
         s["metadata"]["magec.map"]["graph"]
             .as_str()
             .unwrap()
-            .starts_with("40 ")
+            .starts_with("40\n")
     );
     assert!(s["metadata"]["magec.versions"]["hil_sim"].is_string());
 
@@ -294,12 +294,34 @@ fn a_fast_world_recording_has_the_view_and_changes_nothing() {
 }
 
 /// A child process killed when dropped (a failing test leaves none behind).
-struct Child(std::process::Child);
+struct Child(Option<std::process::Child>);
+
+impl Child {
+    fn spawn(cmd: &mut Command) -> Child {
+        Child(Some(
+            cmd.stdout(Stdio::piped())
+                .stderr(Stdio::piped())
+                .spawn()
+                .unwrap(),
+        ))
+    }
+
+    fn id(&self) -> u32 {
+        self.0.as_ref().map_or(0, std::process::Child::id)
+    }
+
+    /// Waits for it to end on its own.
+    fn output(mut self) -> std::process::Output {
+        self.0.take().unwrap().wait_with_output().unwrap()
+    }
+}
 
 impl Drop for Child {
     fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
+        if let Some(c) = self.0.as_mut() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
     }
 }
 
@@ -325,11 +347,7 @@ fn a_foxglove_client_sees_the_live_fleet_and_a_robot_lost() {
         "--map",
         "cumberland",
     ];
-    let mut cmd = sil_command(&scenario, port, &run);
-    cmd.args(["--speedup", "10"])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped());
-    let sil = Child(cmd.spawn().unwrap());
+    let sil = Child::spawn(&mut sil_command_at(10.0, &scenario, port, &run));
     let config = run.join("agent-0.json");
     let deadline = Instant::now() + Duration::from_secs(60);
     while !config.is_file() {
@@ -337,7 +355,7 @@ fn a_foxglove_client_sees_the_live_fleet_and_a_robot_lost() {
         std::thread::sleep(Duration::from_millis(50));
     }
     std::thread::sleep(Duration::from_millis(100));
-    let monitor = Child(
+    let monitor = Child::spawn(
         Command::new(bin.join("hil-sim"))
             .args([
                 "monitor",
@@ -347,11 +365,7 @@ fn a_foxglove_client_sees_the_live_fleet_and_a_robot_lost() {
                 &format!("127.0.0.1:{ws_port}"),
                 "--config",
             ])
-            .arg(&config)
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap(),
+            .arg(&config),
     );
     let watched = Command::new(python())
         .arg(repo().join("tests/python/watch_fleet.py"))
@@ -392,16 +406,11 @@ fn a_foxglove_client_sees_the_live_fleet_and_a_robot_lost() {
         "raw frames stay out of the live view"
     );
 
-    let Child(sil) = sil;
-    let sil = output_json(sil.wait_with_output().unwrap(), "hil-sim sil");
+    let sil = output_json(sil.output(), "hil-sim sil");
     assert_eq!(sil["agents_lost"], 1);
-    let mut monitor = monitor;
     // SIGTERM: the monitor stops cleanly and prints what it saw.
-    sigterm(monitor.0.id());
-    let out = std::mem::replace(&mut monitor.0, Command::new("true").spawn().unwrap())
-        .wait_with_output()
-        .unwrap();
-    let report = output_json(out, "hil-sim monitor");
+    sigterm(monitor.id());
+    let report = output_json(monitor.output(), "hil-sim monitor");
     assert!(report["frames"].as_u64().unwrap() > 100, "{report}");
     assert_eq!(report["refused_frames"], 0, "{report}");
     std::fs::remove_dir_all(&dir).ok();

@@ -79,7 +79,7 @@ pub fn moment(path: &str, rec: &Recording, at_s: Option<f64>) -> Result<Moment, 
         return Err(fail(format!("no {IDLENESS_TOPIC} messages")));
     };
     let t = at_s.unwrap_or(last.time_s);
-    if !(t >= first.time_s && t.is_finite()) {
+    if !(t >= first.time_s && t <= last.time_s) {
         return Err(fail(format!(
             "nothing recorded at {t} s: the recording covers {} s to {} s of fleet time",
             first.time_s, last.time_s
