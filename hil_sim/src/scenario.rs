@@ -130,6 +130,10 @@ pub struct RunOutput {
     pub series: Vec<Sample>,
 }
 
+/// A watcher of a run: every how many simulated seconds, and what it does
+/// with the world then ([`Scenario::run_watched`]).
+pub type Watch<'w> = (f64, &'w mut dyn FnMut(&World<'_>));
+
 impl Scenario {
     fn check(&self) -> Result<(), ScenarioError> {
         let bad = |name, rule, value| Err(ScenarioError::BadValue { name, rule, value });
@@ -300,7 +304,7 @@ impl Scenario {
         &self,
         map: Map,
         record_series: bool,
-        watch: Option<(f64, &mut dyn FnMut(&World<'_>))>,
+        watch: Option<Watch<'_>>,
     ) -> Result<RunOutput, ScenarioError> {
         let started = Instant::now();
         let (map, plan, starts) = self.prepare_on(map)?;

@@ -93,6 +93,21 @@ fn an_intruder_without_the_key_changes_nothing_and_every_attack_is_refused() {
     for a in clean["agents_report"].as_array().unwrap() {
         assert_eq!(counter(a, "msgs_rejected"), 0, "{a:#}");
     }
+    // The harness's fleet view (what Foxglove is shown, run.mcap) refused
+    // every forged frame too, and nothing of the clean run. (It keeps no
+    // replay window: a replayed frame is authentic and moves nothing
+    // forward that a newer one has not.)
+    assert_eq!(clean["view_refused_frames"], 0);
+    let refused = attacked["view_refused_frames"].as_u64().unwrap();
+    eprintln!(
+        "fleet view: {refused} frames refused; intruder sent {} forged",
+        report.forged
+    );
+    assert!(
+        refused >= report.forged,
+        "{refused} refused of {} forged",
+        report.forged
+    );
 
     // Every attack frame each agent received was refused and counted: the
     // forged and malformed ones for their tag, the replays by the window.

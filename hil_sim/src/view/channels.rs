@@ -449,3 +449,104 @@ fn scene(view: &FleetView, idleness: &[f64], scale: &IdlenessScale, log_ns: u64)
     }
     update
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use firmware_agent::map::{RandomGraphParams, random_graph};
+
+    /// Any map and fleet size: every node a sphere with its text, every
+    /// edge once, every robot with a pose an arrow, lost ones grey and
+    /// without a goal line.
+    #[test]
+    fn the_scene_holds_every_node_edge_and_robot_of_a_large_map() {
+        for (nodes, robots) in [(200, 8), (12, 2)] {
+            let p = RandomGraphParams {
+                nodes,
+                ..RandomGraphParams::default()
+            };
+            let map = random_graph(&p, 7).unwrap();
+            let edges: usize = (0..nodes)
+                .map(|u| map.degree(u as proto::NodeId))
+                .sum::<usize>()
+                / 2;
+            let mut view = FleetView::new(map.clone(), robots);
+            for i in 0..robots {
+                let q = map.position((i * 3) as proto::NodeId);
+                view.pose(i as AgentId, q.x, q.y, 0.5, 25.0).unwrap();
+                view.goal(i as AgentId, (i * 3 + 1) as proto::NodeId)
+                    .unwrap();
+            }
+            view.set_lost(1, true);
+            view.advance(30.0);
+            let idle = view.idleness_doc();
+            let s = scene(&view, &idle.nodes, &IdlenessScale::default(), 5);
+            let by_id: HashMap<&str, &SceneEntity> =
+                s.entities.iter().map(|e| (e.id.as_str(), e)).collect();
+            assert_eq!(by_id["nodes"].spheres.len(), nodes);
+            assert_eq!(by_id["nodes"].texts.len(), nodes);
+            assert_eq!(by_id["graph"].lines[0].points.len(), 2 * edges);
+            assert!(s.entities.iter().all(|e| e.frame_id == MAP_FRAME));
+            for i in 0..robots {
+                let e = by_id[format!("robot-{i}").as_str()];
+                assert_eq!(e.arrows.len(), 1);
+                let c = e.arrows[0].color.as_ref().unwrap();
+                let grey = (c.r, c.g, c.b) == LOST;
+                assert_eq!(grey, i == 1, "robot {i}");
+                assert_eq!(
+                    e.lines.len(),
+                    usize::from(i != 1),
+                    "robot {i}: a goal line unless lost"
+                );
+            }
+            // A node visited 5 s ago is less red than one never visited.
+            let c = |u: usize| by_id["nodes"].spheres[u].color.clone().unwrap();
+            assert!(c(0).r < c(1).r, "{:?} {:?}", c(0), c(1));
+        }
+    }
+
+    /// One log call per channel reaches an MCAP sink with the given time.
+    #[test]
+    fn publications_reach_a_sink_with_their_log_times() {
+        let p = RandomGraphParams {
+            nodes: 10,
+            ..RandomGraphParams::default()
+        };
+        let map = random_graph(&p, 1).unwrap();
+        let key = FleetKey::new(&[1; 32]).unwrap();
+        let v = Viewer::new(FleetView::new(map, 2), 1, key, IdlenessScale::default());
+        let dir = std::env::temp_dir().join(format!("magec-view-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("t.mcap");
+        let mcap = super::super::sinks::record(v.context(), &path).unwrap();
+        v.publish(7_000);
+        v.harness_clock(0.5, 7_001);
+        v.event(
+            FleetEvent {
+                time_s: 0.5,
+                level: Level::Warning,
+                source: "x".into(),
+                text: "agent 1 lost".into(),
+            },
+            7_002,
+        );
+        super::super::sinks::close(mcap, &path).unwrap();
+        let rec = super::super::recording::read(&path).unwrap();
+        let times: Vec<(&str, u64)> = rec
+            .messages
+            .iter()
+            .map(|m| (m.topic.as_str(), m.log_time_ns))
+            .collect();
+        assert_eq!(
+            times,
+            [
+                (SCENE_TOPIC, 7_000),
+                (IDLENESS_TOPIC, 7_000),
+                (ROBOTS_TOPIC, 7_000),
+                (HARNESS_CLOCK_TOPIC, 7_001),
+                (EVENTS_TOPIC, 7_002)
+            ]
+        );
+        std::fs::remove_dir_all(&dir).ok();
+    }
+}

@@ -212,11 +212,9 @@ impl FrameReader {
             (Body::Goal { node, .. }, Key::Robot { id, .. }) => {
                 view.goal(id, *node);
             }
-            (Body::AttritionNotice { lost }, _) => {
-                if view.set_lost(*lost, true) {
-                    let text = format!("lost: announced by agent {sender}");
-                    events.push(event(view, *lost, Level::Warning, &text));
-                }
+            (Body::AttritionNotice { lost }, _) if view.set_lost(*lost, true) => {
+                let text = format!("lost: announced by agent {sender}");
+                events.push(event(view, *lost, Level::Warning, &text));
             }
             _ => {}
         }
