@@ -94,19 +94,16 @@ fn an_intruder_without_the_key_changes_nothing_and_every_attack_is_refused() {
         assert_eq!(counter(a, "msgs_rejected"), 0, "{a:#}");
     }
     // The harness's fleet view (what Foxglove is shown, run.mcap) refused
-    // every forged frame too, and nothing of the clean run. (It keeps no
-    // replay window: a replayed frame is authentic and moves nothing
-    // forward that a newer one has not.)
+    // every forged and malformed frame too, and nothing of the clean run.
+    // (It keeps no replay window: a replayed frame is authentic, and the
+    // view only ever moves a node's last visit forward.)
     assert_eq!(clean["view_refused_frames"], 0);
     let refused = attacked["view_refused_frames"].as_u64().unwrap();
-    eprintln!(
-        "fleet view: {refused} frames refused; intruder sent {} forged",
-        report.forged
-    );
+    let bad = report.forged + report.malformed;
+    eprintln!("fleet view: {refused} frames refused; the intruder sent {bad} forged or malformed");
     assert!(
-        refused >= report.forged,
-        "{refused} refused of {} forged",
-        report.forged
+        refused >= bad,
+        "{refused} refused of {bad} forged or malformed"
     );
 
     // Every attack frame each agent received was refused and counted: the
