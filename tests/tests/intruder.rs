@@ -94,16 +94,17 @@ fn an_intruder_without_the_key_changes_nothing_and_every_attack_is_refused() {
         assert_eq!(counter(a, "msgs_rejected"), 0, "{a:#}");
     }
     // The harness's fleet view (what Foxglove is shown, run.mcap) refused
-    // every forged and malformed frame too, and nothing of the clean run.
-    // (It keeps no replay window: a replayed frame is authentic, and the
-    // view only ever moves a node's last visit forward.)
+    // every forged, malformed and replayed frame too, and nothing else:
+    // nothing of the clean run, no genuine frame of the attacked one.
     assert_eq!(clean["view_refused_frames"], 0);
     let refused = attacked["view_refused_frames"].as_u64().unwrap();
-    let bad = report.forged + report.malformed;
-    eprintln!("fleet view: {refused} frames refused; the intruder sent {bad} forged or malformed");
-    assert!(
-        refused >= bad,
-        "{refused} refused of {bad} forged or malformed"
+    let bad = report.forged + report.malformed + report.replayed;
+    eprintln!(
+        "fleet view: {refused} frames refused; the intruder sent {bad} forged, malformed or replayed"
+    );
+    assert_eq!(
+        refused, bad,
+        "refused by the view against attack frames sent"
     );
 
     // Every attack frame each agent received was refused and counted: the

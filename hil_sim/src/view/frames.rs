@@ -4,11 +4,15 @@
 //!
 //! Owns the reading of the fleet protocol for watchers (which bodies move
 //! which robot or node) and the fleet-event rules. A frame that does not
-//! verify is counted and reported with its reason and never reaches the
-//! view. It publishes nothing itself.
+//! verify — its tag, its fleet, its sender against its key, its topic, or
+//! a replay (a replay window per key, as the agents keep per sender) — is
+//! counted and reported with its reason and never reaches the view. It
+//! publishes nothing itself.
 
 use proto::keys::{AgentTopic, Key, RobotTopic};
-use proto::{AgentId, FleetId, FleetKey};
+use std::collections::HashMap;
+
+use proto::{AgentId, FleetId, FleetKey, ReplayWindow};
 use proto::{Body, Message};
 
 use super::state::FleetView;
@@ -46,6 +50,8 @@ pub struct FrameReader {
     fleet: FleetId,
     key: FleetKey,
     refusals: Refusals,
+    /// One window per key: each key carries one sender's stream.
+    windows: HashMap<Key, ReplayWindow>,
     /// Each agent's last navigation counters (ROS 2 robots), to report a
     /// rejected or aborted goal once.
     nav: Vec<[u64; 2]>,
@@ -57,6 +63,7 @@ impl FrameReader {
             fleet,
             key,
             refusals: Refusals::default(),
+            windows: HashMap::new(),
             nav: vec![[0; 2]; robots],
         }
     }
@@ -162,6 +169,15 @@ impl FrameReader {
                 "a message of another topic on this key",
                 events,
             );
+        }
+        if let Err(r) = self
+            .windows
+            .entry(key)
+            .or_default()
+            .accept(env.boot, env.seq)
+        {
+            let reason = format!("a replay ({r:?}) of boot {} number {}", env.boot, env.seq);
+            return self.refuse(view, key_text, &reason, events);
         }
         view.advance(env.time_s);
         if let Some(id) = named
@@ -350,8 +366,20 @@ mod tests {
         ] {
             reader.frame(&mut view, k, &bytes, &mut events);
         }
-        assert_eq!(reader.refusals().frames, 4);
-        assert_eq!(events.len(), 4);
+        // The first, good frame again: a replay.
+        reader.frame(
+            &mut view,
+            POSE,
+            &frame(&key, 3, 1, 1, 4.0, pose(10.0)),
+            &mut events,
+        );
+        assert_eq!(reader.refusals().frames, 5);
+        assert_eq!(events.len(), 5);
+        assert!(
+            events[4].text.contains("a replay (Duplicate)"),
+            "{:?}",
+            events[4]
+        );
         assert!(
             events
                 .iter()
