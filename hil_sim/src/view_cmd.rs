@@ -47,6 +47,9 @@ pub struct MonitorArgs {
     /// Stop after this many seconds (default: at SIGINT or SIGTERM).
     #[arg(long, value_name = "S")]
     duration_s: Option<f64>,
+    /// Also record what is served (the same channels, raw frames included) to this MCAP file.
+    #[arg(long, value_name = "FILE.mcap")]
+    record: Option<PathBuf>,
     #[command(flatten)]
     scale: ScaleArgs,
 }
@@ -69,6 +72,7 @@ pub fn monitor(a: MonitorArgs) -> Result<(), String> {
         rate_hz: a.rate_hz,
         scale: a.scale.scale()?,
         duration,
+        record: a.record,
     };
     let report = monitor::run(&cfg).map_err(|e| e.to_string())?;
     println!(

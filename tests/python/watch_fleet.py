@@ -62,7 +62,7 @@ async def watch(url, nodes, robots, timeout_s):
         while time.monotonic() < deadline:
             try:
                 raw = await asyncio.wait_for(ws.recv(), timeout=max(0.1, deadline - time.monotonic()))
-            except asyncio.TimeoutError:
+            except (asyncio.TimeoutError, websockets.ConnectionClosed):
                 break
             if isinstance(raw, str):
                 msg = json.loads(raw)

@@ -365,7 +365,9 @@ fn a_foxglove_client_sees_the_live_fleet_and_a_robot_lost() {
                 &format!("127.0.0.1:{ws_port}"),
                 "--config",
             ])
-            .arg(&config),
+            .arg(&config)
+            .arg("--record")
+            .arg(dir.join("monitor.mcap")),
     );
     let watched = Command::new(python())
         .arg(repo().join("tests/python/watch_fleet.py"))
@@ -413,6 +415,15 @@ fn a_foxglove_client_sees_the_live_fleet_and_a_robot_lost() {
     let report = output_json(monitor.output(), "hil-sim monitor");
     assert!(report["frames"].as_u64().unwrap() > 100, "{report}");
     assert_eq!(report["refused_frames"], 0, "{report}");
+    // What it served, recorded: one scene per publication, the raw frames,
+    // the robot lost.
+    let s = read_mcap(&dir.join("monitor.mcap"));
+    let ch = channels(&s);
+    assert_eq!(ch["/scene"]["count"], report["publications"], "{s}");
+    assert_eq!(ch["/idleness"]["count"], report["publications"]);
+    assert!(ch.keys().any(|t| t.starts_with("magec/")), "{ch:?}");
+    assert!(ch["/events"]["count"].as_u64().unwrap() >= 1);
+    assert_eq!(s["metadata"]["magec.run"]["harness"], "hil-sim monitor");
     std::fs::remove_dir_all(&dir).ok();
 }
 

@@ -37,6 +37,8 @@ pub struct MonitorConfig {
     pub scale: IdlenessScale,
     /// Stop after this long (`None`: until SIGINT or SIGTERM).
     pub duration: Option<Duration>,
+    /// Also record what is served to this MCAP file.
+    pub record: Option<std::path::PathBuf>,
 }
 
 /// What the monitor saw, printed when it stops.
@@ -123,6 +125,7 @@ pub fn run(cfg: &MonitorConfig) -> Result<MonitorReport, MonitorError> {
         ..a.link.clone()
     };
     let zconf = zenoh_config(&settings).map_err(|e| MonitorError::Config(e.to_string()))?;
+    let map_meta = crate::sil::map_metadata(&map);
     let viewer = Arc::new(Viewer::new(
         FleetView::new(map, a.fleet_size),
         a.fleet,
@@ -134,6 +137,23 @@ pub fn run(cfg: &MonitorConfig) -> Result<MonitorReport, MonitorError> {
         &cfg.address,
         &format!("magec fleet {}", a.fleet),
     )?;
+    let recording = match &cfg.record {
+        None => None,
+        Some(path) => {
+            let mcap = sinks::record(viewer.context(), path)?;
+            let run = std::collections::BTreeMap::from([
+                ("harness".to_string(), "hil-sim monitor".to_string()),
+                (
+                    "agent_config".to_string(),
+                    serde_json::to_string(&a.redacted()).unwrap_or_default(),
+                ),
+            ]);
+            sinks::metadata(&mcap, path, crate::sil::record::RUN_METADATA, run)?;
+            sinks::metadata(&mcap, path, super::snapshot::MAP_METADATA, map_meta)?;
+            sinks::metadata(&mcap, path, "magec.versions", crate::sil::versions())?;
+            Some((mcap, path))
+        }
+    };
     let session = zenoh::open(zconf)
         .wait()
         .map_err(|e| MonitorError::Zenoh(e.to_string()))?;
@@ -164,6 +184,9 @@ pub fn run(cfg: &MonitorConfig) -> Result<MonitorReport, MonitorError> {
     drop(subs);
     let _ = session.close().wait();
     sinks::stop(server);
+    if let Some((mcap, path)) = recording {
+        sinks::close(mcap, path)?;
+    }
     let Refusals { frames, telemetry } = viewer.refusals();
     Ok(MonitorReport {
         frames: seen.load(Ordering::Relaxed),
