@@ -500,7 +500,7 @@ mod tests {
                 );
             }
             // A node visited 5 s ago is less red than one never visited.
-            let c = |u: usize| by_id["nodes"].spheres[u].color.clone().unwrap();
+            let c = |u: usize| by_id["nodes"].spheres[u].color.unwrap();
             assert!(c(0).r < c(1).r, "{:?} {:?}", c(0), c(1));
         }
     }
