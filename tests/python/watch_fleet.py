@@ -3,8 +3,9 @@
 
 Connects to the live view, subscribes to /scene, /robots and /events,
 decodes each SceneUpdate with the protobuf schema the server advertises,
-and waits until it has seen (1) a scene holding every node of the map and
-every live robot, and (2) an /events log line saying a robot was lost.
+and waits until it has seen (1) the graph (sent every few seconds; scene
+entities persist) and then a scene update holding every node of the map
+and every live robot, and (2) an /events log line saying a robot was lost.
 Prints one JSON object with what it saw; exits 1 if the time ran out first.
 
 usage: watch_fleet.py URL NODES ROBOTS TIMEOUT_S
@@ -97,6 +98,11 @@ async def watch(url, nodes, robots, timeout_s):
                 scene = classes[sid].FromString(payload)
                 seen["scenes"] += 1
                 ents = {e.id: e for e in scene.entities}
+                # The graph and legend come every few seconds and persist.
+                if "graph" in ents:
+                    seen["edges"] = len(ents["graph"].lines[0].points) // 2
+                if "legend" in ents:
+                    seen["legend"] = ents["legend"].texts[0].text
                 spheres = len(ents["nodes"].spheres) if "nodes" in ents else 0
                 drawn = sorted(
                     int(e.id.split("-")[1])
@@ -109,14 +115,15 @@ async def watch(url, nodes, robots, timeout_s):
                     and len(drawn) == robots
                     and live is not None
                     and drawn == live
+                    and "edges" in seen
                 ):
                     seen["full_scene"] = {
                         "spheres": spheres,
                         "texts": len(ents["nodes"].texts),
                         "robots": drawn,
                         "frame_id": ents["nodes"].frame_id,
-                        "edges": len(ents["graph"].lines[0].points) // 2 if "graph" in ents else 0,
-                        "legend": ents["legend"].texts[0].text if "legend" in ents else None,
+                        "edges": seen["edges"],
+                        "legend": seen["legend"],
                     }
             elif topic == "/events":
                 log = classes[sid].FromString(payload)

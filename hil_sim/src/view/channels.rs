@@ -89,6 +89,7 @@ struct Inner {
     frames: HashMap<String, Arc<RawChannel>>,
     telemetry: HashMap<AgentId, Arc<RawChannel>>,
     pending: Vec<FleetEvent>,
+    cadence: Cadence,
 }
 
 fn json_channel(
@@ -153,6 +154,7 @@ impl Viewer {
                 frames: HashMap::new(),
                 telemetry: HashMap::new(),
                 pending: Vec::new(),
+                cadence: Cadence::default(),
             }),
             ctx,
             scale,
@@ -260,10 +262,12 @@ impl Viewer {
 
     /// Publishes the scene, the idleness and the robots as they are now.
     pub fn publish(&self, log_ns: u64) {
-        let inner = self.lock();
+        let mut inner = self.lock();
+        let now = inner.view.now_s();
+        let parts = inner.cadence.next(now);
         let idle = inner.view.idleness_doc();
         let robots = inner.view.robots_doc();
-        let scene = scene(&inner.view, &idle.nodes, &self.scale, log_ns);
+        let scene = scene(&inner.view, &idle.nodes, &self.scale, log_ns, parts);
         drop(inner);
         self.scene.log_with_meta(&scene, at(log_ns));
         if let Ok(text) = serde_json::to_vec(&idle) {
@@ -317,80 +321,130 @@ fn robot_colour(id: AgentId) -> (f64, f64, f64) {
     HUES[usize::from(id) % HUES.len()]
 }
 
+/// Which parts of the scene an update carries. Scene entities persist in
+/// Foxglove until replaced (no lifetime is set), so the graph and legend,
+/// which never change, go out every [`GRAPH_PERIOD_S`] (for viewers that
+/// join late or seek), the nodes every [`NODES_PERIOD_S`] (their idleness
+/// text is in whole seconds) and the robots in every update.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+struct Parts {
+    graph: bool,
+    nodes: bool,
+}
+
+/// When the graph and the nodes last went out (fleet seconds).
+#[derive(Clone, Copy, Debug, Default)]
+struct Cadence {
+    graph_s: Option<f64>,
+    nodes_s: Option<f64>,
+}
+
+impl Cadence {
+    /// The parts due at fleet time `now` (all of them at the first update,
+    /// and again if time went back: a new run on the same fleet).
+    fn next(&mut self, now: f64) -> Parts {
+        let mut due = |last: &mut Option<f64>, period: f64| {
+            let d = last.is_none_or(|t| now - t >= period - 1e-9 || now < t);
+            if d {
+                *last = Some(now);
+            }
+            d
+        };
+        Parts {
+            graph: due(&mut self.graph_s, GRAPH_PERIOD_S),
+            nodes: due(&mut self.nodes_s, NODES_PERIOD_S),
+        }
+    }
+}
+
+/// Fleet seconds between updates carrying the graph and legend.
+pub const GRAPH_PERIOD_S: f64 = 5.0;
+/// Fleet seconds between updates carrying the nodes.
+pub const NODES_PERIOD_S: f64 = 1.0;
+
 /// The scene: the graph's edges, its nodes coloured by idleness with their
 /// id and idleness as text, a legend, and the robots as arrows with their
-/// ids and a line to their goals. Sizes scale with the map's spacing, so any
-/// map draws legibly.
-fn scene(view: &FleetView, idleness: &[f64], scale: &IdlenessScale, log_ns: u64) -> SceneUpdate {
+/// ids and a line to their goals (the parts `parts` asks for). Sizes scale
+/// with the map's spacing, so any map draws legibly.
+fn scene(
+    view: &FleetView,
+    idleness: &[f64],
+    scale: &IdlenessScale,
+    log_ns: u64,
+    parts: Parts,
+) -> SceneUpdate {
     let map = view.map();
     let pos = map.positions();
     let spacing = f64::from(map.total_edge_length()) / map.edge_count().max(1) as f64;
     let node_d = (spacing * 0.18).clamp(0.2, 5.0);
     let font = node_d * 0.9;
-    let mut graph = entity("graph", log_ns);
-    let mut points = Vec::new();
-    for u in 0..map.node_count() {
-        for &v in map.neighbours(u as proto::NodeId) {
-            if usize::from(v) > u {
-                for q in [pos[u], pos[usize::from(v)]] {
-                    points.push(Point3 {
-                        x: f64::from(q.x),
-                        y: f64::from(q.y),
-                        z: 0.0,
-                    });
+    let mut update = SceneUpdate::default();
+    if parts.graph {
+        let mut graph = entity("graph", log_ns);
+        let mut points = Vec::new();
+        for u in 0..map.node_count() {
+            for &v in map.neighbours(u as proto::NodeId) {
+                if usize::from(v) > u {
+                    for q in [pos[u], pos[usize::from(v)]] {
+                        points.push(Point3 {
+                            x: f64::from(q.x),
+                            y: f64::from(q.y),
+                            z: 0.0,
+                        });
+                    }
                 }
             }
         }
-    }
-    graph.lines.push(LinePrimitive {
-        r#type: line_primitive::Type::LineList as i32,
-        pose: position(0.0, 0.0, 0.0),
-        thickness: 2.0,
-        scale_invariant: true,
-        points,
-        color: colour((0.6, 0.6, 0.6), 1.0),
-        ..LinePrimitive::default()
-    });
-    let mut nodes = entity("nodes", log_ns);
-    for (u, q) in pos.iter().enumerate() {
-        let v = idleness.get(u).copied().unwrap_or(0.0);
-        let (x, y) = (f64::from(q.x), f64::from(q.y));
-        nodes.spheres.push(SpherePrimitive {
-            pose: position(x, y, 0.0),
-            size: Some(Vector3 {
-                x: node_d,
-                y: node_d,
-                z: node_d,
-            }),
-            color: colour(scale.rgb(v), 1.0),
+        graph.lines.push(LinePrimitive {
+            r#type: line_primitive::Type::LineList as i32,
+            pose: position(0.0, 0.0, 0.0),
+            thickness: 2.0,
+            scale_invariant: true,
+            points,
+            color: colour((0.6, 0.6, 0.6), 1.0),
+            ..LinePrimitive::default()
         });
-        nodes.texts.push(TextPrimitive {
-            pose: position(x, y, node_d),
+        let (lo_x, hi_y) = pos
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(x, y), q| {
+                (x.min(f64::from(q.x)), y.max(f64::from(q.y)))
+            });
+        let mut legend = entity("legend", log_ns);
+        legend.texts.push(TextPrimitive {
+            pose: position(lo_x, hi_y + 3.0 * node_d, 0.0),
             billboard: true,
-            font_size: font,
+            font_size: font * 1.2,
             scale_invariant: false,
             color: colour((0.1, 0.1, 0.1), 1.0),
-            text: format!("{u}: {v:.0} s"),
+            text: scale.legend(),
         });
+        update.entities.extend([graph, legend]);
     }
-    let (lo_x, hi_y) = pos
-        .iter()
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(x, y), q| {
-            (x.min(f64::from(q.x)), y.max(f64::from(q.y)))
-        });
-    let mut legend = entity("legend", log_ns);
-    legend.texts.push(TextPrimitive {
-        pose: position(lo_x, hi_y + 3.0 * node_d, 0.0),
-        billboard: true,
-        font_size: font * 1.2,
-        scale_invariant: false,
-        color: colour((0.1, 0.1, 0.1), 1.0),
-        text: scale.legend(),
-    });
-    let mut update = SceneUpdate {
-        deletions: Vec::new(),
-        entities: vec![graph, nodes, legend],
-    };
+    if parts.nodes {
+        let mut nodes = entity("nodes", log_ns);
+        for (u, q) in pos.iter().enumerate() {
+            let v = idleness.get(u).copied().unwrap_or(0.0);
+            let (x, y) = (f64::from(q.x), f64::from(q.y));
+            nodes.spheres.push(SpherePrimitive {
+                pose: position(x, y, 0.0),
+                size: Some(Vector3 {
+                    x: node_d,
+                    y: node_d,
+                    z: node_d,
+                }),
+                color: colour(scale.rgb(v), 1.0),
+            });
+            nodes.texts.push(TextPrimitive {
+                pose: position(x, y, node_d),
+                billboard: true,
+                font_size: font,
+                scale_invariant: false,
+                color: colour((0.1, 0.1, 0.1), 1.0),
+                text: format!("{u}: {v:.0} s"),
+            });
+        }
+        update.entities.push(nodes);
+    }
     for r in view.robots() {
         let (Some(x), Some(y)) = (r.x_m, r.y_m) else {
             continue;
@@ -480,7 +534,11 @@ mod tests {
             view.set_lost(1, true);
             view.advance(30.0);
             let idle = view.idleness_doc();
-            let s = scene(&view, &idle.nodes, &IdlenessScale::default(), 5);
+            let all = Parts {
+                graph: true,
+                nodes: true,
+            };
+            let s = scene(&view, &idle.nodes, &IdlenessScale::default(), 5, all);
             let by_id: HashMap<&str, &SceneEntity> =
                 s.entities.iter().map(|e| (e.id.as_str(), e)).collect();
             assert_eq!(by_id["nodes"].spheres.len(), nodes);
@@ -503,6 +561,25 @@ mod tests {
             let c = |u: usize| by_id["nodes"].spheres[u].color.unwrap();
             assert!(c(0).r < c(1).r, "{:?} {:?}", c(0), c(1));
         }
+    }
+
+    #[test]
+    fn the_graph_goes_out_every_5_s_the_nodes_every_second() {
+        let mut c = Cadence::default();
+        let parts: Vec<Parts> = (0..=60).map(|k| c.next(f64::from(k) * 0.1)).collect();
+        let at = |f: fn(&Parts) -> bool| -> Vec<usize> {
+            (0..parts.len()).filter(|&k| f(&parts[k])).collect()
+        };
+        assert_eq!(at(|p| p.graph), [0, 50]);
+        assert_eq!(at(|p| p.nodes), [0, 10, 20, 30, 40, 50, 60]);
+        // A new run: time back to 0, everything again.
+        assert_eq!(
+            c.next(0.0),
+            Parts {
+                graph: true,
+                nodes: true
+            }
+        );
     }
 
     /// One log call per channel reaches an MCAP sink with the given time.
