@@ -111,6 +111,7 @@ async def watch(url, nodes, robots, timeout_s):
                 )
                 if (
                     seen["full_scene"] is None
+                    and "nodes" in ents
                     and spheres == nodes
                     and len(drawn) == robots
                     and live is not None
