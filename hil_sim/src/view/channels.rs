@@ -343,7 +343,7 @@ impl Cadence {
     /// The parts due at fleet time `now` (all of them at the first update,
     /// and again if time went back: a new run on the same fleet).
     fn next(&mut self, now: f64) -> Parts {
-        let mut due = |last: &mut Option<f64>, period: f64| {
+        let due = |last: &mut Option<f64>, period: f64| {
             let d = last.is_none_or(|t| now - t >= period - 1e-9 || now < t);
             if d {
                 *last = Some(now);
