@@ -17,6 +17,9 @@ use proto::{Body, Message};
 
 use super::state::FleetView;
 
+/// Fleet seconds between two events telling refusals of one key and kind.
+pub const REFUSAL_EVENT_PERIOD_S: f64 = 1.0;
+
 /// Severity of a fleet event (Foxglove's `Log` levels).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Level {
@@ -52,6 +55,9 @@ pub struct FrameReader {
     refusals: Refusals,
     /// One window per key: each key carries one sender's stream.
     windows: HashMap<Key, ReplayWindow>,
+    /// Per key and kind of fault: when a refusal was last told, and how
+    /// many since were not.
+    told: HashMap<(String, &'static str), (f64, u64)>,
     /// Each agent's last navigation counters (ROS 2 robots), to report a
     /// rejected or aborted goal once.
     nav: Vec<[u64; 2]>,
@@ -64,6 +70,7 @@ impl FrameReader {
             key,
             refusals: Refusals::default(),
             windows: HashMap::new(),
+            told: HashMap::new(),
             nav: vec![[0; 2]; robots],
         }
     }
@@ -92,7 +99,7 @@ impl FrameReader {
             Key::Telemetry { id, .. } => self.telemetry(view, id, bytes, events),
             Key::Alive { .. } => {}
             _ => match proto::decode(bytes, &self.key) {
-                Err(e) => self.refuse(view, key_text, &e.to_string(), events),
+                Err(e) => self.refuse(view, key_text, "decode", &e.to_string(), events),
                 Ok(msg) => self.message(view, key, key_text, &msg, events),
             },
         }
@@ -121,19 +128,40 @@ impl FrameReader {
         }
     }
 
+    /// Counts a refused frame and tells it, at most once per
+    /// [`REFUSAL_EVENT_PERIOD_S`] of fleet time for each key and kind of
+    /// fault (a flood of forged frames must not bury the log): the next
+    /// event of that key and kind says how many went untold since.
     fn refuse(
         &mut self,
         view: &FleetView,
         key_text: &str,
+        kind: &'static str,
         reason: &str,
         events: &mut Vec<FleetEvent>,
     ) {
         self.refusals.frames += 1;
+        let now = view.now_s();
+        let told = self
+            .told
+            .entry((key_text.to_string(), kind))
+            .or_insert((f64::NEG_INFINITY, 0));
+        if (0.0..REFUSAL_EVENT_PERIOD_S).contains(&(now - told.0)) {
+            told.1 += 1;
+            return;
+        }
+        let untold = std::mem::take(&mut told.1);
+        told.0 = now;
+        let more = if untold > 0 {
+            format!(" ({untold} more refused for this since the last report)")
+        } else {
+            String::new()
+        };
         events.push(FleetEvent {
-            time_s: view.now_s(),
+            time_s: now,
             level: Level::Error,
             source: "monitor".into(),
-            text: format!("frame on {key_text} refused: {reason}"),
+            text: format!("frame on {key_text} refused: {reason}{more}"),
         });
     }
 
@@ -158,7 +186,7 @@ impl FrameReader {
         };
         if env.fleet != self.fleet || named.is_some_and(|id| id != env.sender) {
             let reason = format!("sent by agent {} of fleet {}", env.sender, env.fleet);
-            return self.refuse(view, key_text, &reason, events);
+            return self.refuse(view, key_text, "sender", &reason, events);
         }
         if let Key::Agent { topic, .. } = key
             && AgentTopic::of(&msg.body) != Some(topic)
@@ -166,6 +194,7 @@ impl FrameReader {
             return self.refuse(
                 view,
                 key_text,
+                "topic",
                 "a message of another topic on this key",
                 events,
             );
@@ -177,7 +206,7 @@ impl FrameReader {
             .accept(env.boot, env.seq)
         {
             let reason = format!("a replay ({r:?}) of boot {} number {}", env.boot, env.seq);
-            return self.refuse(view, key_text, &reason, events);
+            return self.refuse(view, key_text, "replay", &reason, events);
         }
         view.advance(env.time_s);
         if let Some(id) = named
@@ -374,11 +403,13 @@ mod tests {
             &mut events,
         );
         assert_eq!(reader.refusals().frames, 5);
-        assert_eq!(events.len(), 5);
+        // Told once per key and kind of fault within a second: the corrupt
+        // frame (a bad tag on the pose key again) went untold.
+        assert_eq!(events.len(), 4, "{events:?}");
         assert!(
-            events[4].text.contains("a replay (Duplicate)"),
+            events[3].text.contains("a replay (Duplicate)"),
             "{:?}",
-            events[4]
+            events[3]
         );
         assert!(
             events
@@ -393,6 +424,37 @@ mod tests {
         );
         assert_eq!(view.robots()[0].goal, None);
         assert_eq!(view.now_s(), 4.0, "nor the clock");
+        // A flood: each one counted, told once per key, kind and second.
+        for _ in 0..100 {
+            reader.frame(
+                &mut view,
+                POSE,
+                &frame(&forger, 3, 1, 1, 5.0, pose(20.0)),
+                &mut events,
+            );
+        }
+        assert_eq!(reader.refusals().frames, 105);
+        assert_eq!(events.len(), 4, "{:?}", &events[4..]);
+        reader.frame(
+            &mut view,
+            POSE,
+            &frame(&key, 3, 1, 2, 5.5, pose(11.0)),
+            &mut events,
+        );
+        reader.frame(
+            &mut view,
+            POSE,
+            &frame(&forger, 3, 1, 1, 5.0, pose(20.0)),
+            &mut events,
+        );
+        assert_eq!(events.len(), 5);
+        assert!(
+            events[4]
+                .text
+                .ends_with("(101 more refused for this since the last report)"),
+            "{:?}",
+            events[4]
+        );
     }
 
     #[test]
