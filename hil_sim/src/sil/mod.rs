@@ -582,7 +582,8 @@ pub fn run(cfg: &SilConfig) -> Result<SilOutput, SilError> {
     let tx = recorder.sender();
     let sh = shared.clone();
     let fleet_id = cfg.fleet;
-    let v = viewer.clone();
+    let feed = view::feed::Feed::start(viewer.clone());
+    let v = feed.sender();
     let _all = session
         .declare_subscriber(Wildcard::All.to_key_string(fleet_id).as_str())
         .callback(move |sample| on_frame(&sh, &tx, &v, &sample))
@@ -590,7 +591,7 @@ pub fn run(cfg: &SilConfig) -> Result<SilOutput, SilError> {
         .map_err(zerr)?;
     let sh = shared.clone();
     let tx = recorder.sender();
-    let v = viewer.clone();
+    let (v, hv) = (feed.sender(), viewer.clone());
     let _alive = session
         .liveliness()
         .declare_subscriber(Wildcard::Alive.to_key_string(fleet_id).as_str())
@@ -611,7 +612,7 @@ pub fn run(cfg: &SilConfig) -> Result<SilOutput, SilError> {
             let now = unix_ns();
             let event = if up { "token_up" } else { "token_down" };
             v.token(id, up, now);
-            v.harness_event(
+            hv.harness_event(
                 &HarnessEvent {
                     sim_s: sh.sim_s(),
                     event: event.into(),
@@ -1055,6 +1056,7 @@ pub fn run(cfg: &SilConfig) -> Result<SilOutput, SilError> {
     drop(_all);
     drop(_alive);
     let _ = session.close().wait();
+    feed.finish();
     drop(events);
     let _ = recorder
         .finish()
@@ -1422,13 +1424,13 @@ pub fn versions() -> std::collections::BTreeMap<String, String> {
 fn on_frame(
     sh: &Shared,
     tx: &mpsc::Sender<Record>,
-    viewer: &Viewer,
+    view: &view::feed::FeedSender,
     sample: &zenoh::sample::Sample,
 ) {
     let now = unix_ns();
     let key_text = sample.key_expr().as_str();
     let bytes = sample.payload().to_bytes();
-    viewer.frame(key_text, &bytes, now);
+    view.frame(key_text, bytes.to_vec(), now);
     let _ = tx.send(Record::Frame {
         wall_ns: now,
         sim_s: sh.sim_s(),

@@ -4,6 +4,7 @@
 //! - [`frames`]: verified fleet frames into that state, and fleet events;
 //! - [`scale`]: the one idleness colour scale;
 //! - [`channels`]: the state as Foxglove channels, for any sink;
+//! - [`feed`]: Zenoh's callbacks queue, one thread applies;
 //! - [`sinks`]: the MCAP file and the WebSocket server on those channels;
 //! - [`monitor`]: `hil-sim monitor`, a read-only member of a live fleet;
 //! - [`fast`]: the fast world's run recorded with the same channels;
@@ -15,6 +16,7 @@
 
 pub mod channels;
 pub mod fast;
+pub mod feed;
 pub mod frames;
 pub mod monitor;
 pub mod recording;

@@ -18,6 +18,7 @@ use proto::keys::{Key, Wildcard};
 use zenoh::Wait;
 
 use super::channels::Viewer;
+use super::feed::Feed;
 use super::frames::Refusals;
 use super::scale::IdlenessScale;
 use super::sinks;
@@ -71,27 +72,24 @@ pub fn unix_ns() -> u64 {
         .map_or(0, |d| d.as_nanos() as u64)
 }
 
-/// Subscribes `viewer` to every frame and liveliness token of its fleet on
+/// Subscribes `feed` to every frame and liveliness token of its fleet on
 /// `session`; the returned handles keep the subscriptions.
 pub fn subscribe(
     session: &zenoh::Session,
-    viewer: &Arc<Viewer>,
+    feed: &Feed,
     fleet: proto::FleetId,
     seen: Arc<std::sync::atomic::AtomicU64>,
 ) -> Result<(impl Drop + use<>, impl Drop + use<>), zenoh::Error> {
-    let v = viewer.clone();
+    let v = feed.sender();
     let frames = session
         .declare_subscriber(Wildcard::All.to_key_string(fleet).as_str())
         .callback(move |sample| {
             seen.fetch_add(1, Ordering::Relaxed);
-            v.frame(
-                sample.key_expr().as_str(),
-                &sample.payload().to_bytes(),
-                unix_ns(),
-            );
+            let bytes = sample.payload().to_bytes().to_vec();
+            v.frame(sample.key_expr().as_str(), bytes, unix_ns());
         })
         .wait()?;
-    let v = viewer.clone();
+    let v = feed.sender();
     let tokens = session
         .liveliness()
         .declare_subscriber(Wildcard::Alive.to_key_string(fleet).as_str())
@@ -158,7 +156,8 @@ pub fn run(cfg: &MonitorConfig) -> Result<MonitorReport, MonitorError> {
         .wait()
         .map_err(|e| MonitorError::Zenoh(e.to_string()))?;
     let seen = Arc::new(std::sync::atomic::AtomicU64::new(0));
-    let subs = subscribe(&session, &viewer, a.fleet, seen.clone())
+    let feed = Feed::start(viewer.clone());
+    let subs = subscribe(&session, &feed, a.fleet, seen.clone())
         .map_err(|e| MonitorError::Zenoh(e.to_string()))?;
     let stop = Arc::new(AtomicBool::new(false));
     for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
@@ -183,6 +182,7 @@ pub fn run(cfg: &MonitorConfig) -> Result<MonitorReport, MonitorError> {
     }
     drop(subs);
     let _ = session.close().wait();
+    feed.finish();
     sinks::stop(server);
     if let Some((mcap, path)) = recording {
         sinks::close(mcap, path)?;

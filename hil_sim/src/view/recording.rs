@@ -105,6 +105,15 @@ pub fn parse(path: &str, bytes: &[u8]) -> Result<Recording, RecordingError> {
                 fed += n;
             }
             LinearReadEvent::Record { data, opcode } => {
+                // Only the records this reader uses are parsed: mcap 0.26.0's
+                // `parse_record` panics on a short attachment record (a slice
+                // past its end, found by the `recording_read` fuzz target;
+                // fuzz/regressions/recording_read/), and nothing here needs
+                // attachments, schemas or indexes.
+                use mcap::records::op;
+                if !matches!(opcode, op::CHANNEL | op::MESSAGE | op::METADATA) {
+                    continue;
+                }
                 match mcap::parse_record(opcode, data).map_err(|e| fault(fed, e.to_string()))? {
                     mcap::records::Record::Channel(c) => {
                         channels.insert(c.id, (c.topic, c.message_encoding));
