@@ -591,7 +591,7 @@ pub fn run(cfg: &SilConfig) -> Result<SilOutput, SilError> {
         .map_err(zerr)?;
     let sh = shared.clone();
     let tx = recorder.sender();
-    let (v, hv) = (feed.sender(), viewer.clone());
+    let v = feed.sender();
     let _alive = session
         .liveliness()
         .declare_subscriber(Wildcard::Alive.to_key_string(fleet_id).as_str())
@@ -612,8 +612,8 @@ pub fn run(cfg: &SilConfig) -> Result<SilOutput, SilError> {
             let now = unix_ns();
             let event = if up { "token_up" } else { "token_down" };
             v.token(id, up, now);
-            hv.harness_event(
-                &HarnessEvent {
+            v.harness_event(
+                HarnessEvent {
                     sim_s: sh.sim_s(),
                     event: event.into(),
                     agent: Some(id),
@@ -630,10 +630,11 @@ pub fn run(cfg: &SilConfig) -> Result<SilOutput, SilError> {
         .wait()
         .map_err(zerr)?;
     let events = recorder.sender();
+    let view = feed.sender();
     let event = |event: &str, agent: Option<AgentId>, sim_s: f64| {
         let now = unix_ns();
-        viewer.harness_event(
-            &HarnessEvent {
+        view.harness_event(
+            HarnessEvent {
                 sim_s,
                 event: event.into(),
                 agent,
@@ -950,7 +951,7 @@ pub fn run(cfg: &SilConfig) -> Result<SilOutput, SilError> {
         }
 
         seq = seq.wrapping_add(1);
-        viewer.harness_clock(t, unix_ns());
+        view.harness_clock(t, unix_ns());
         publish(
             Key::Clock { fleet: fleet_id },
             Body::Clock { time_s: t },
@@ -1017,7 +1018,7 @@ pub fn run(cfg: &SilConfig) -> Result<SilOutput, SilError> {
         }
         // The view at the robots' pose rate.
         if k % pose_every == 0 {
-            viewer.publish(unix_ns());
+            view.publish(unix_ns());
         }
         // Pace: simulated time runs `speedup` times the wall clock (the
         // clock jump takes no wall time).
@@ -1056,6 +1057,7 @@ pub fn run(cfg: &SilConfig) -> Result<SilOutput, SilError> {
     drop(_all);
     drop(_alive);
     let _ = session.close().wait();
+    drop(view);
     feed.finish();
     drop(events);
     let _ = recorder
