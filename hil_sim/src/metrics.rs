@@ -20,6 +20,12 @@
 
 use serde::{Deserialize, Serialize};
 
+/// Distance within which a robot's true position counts as a visit,
+/// metres: the agents' arrival tolerance plus five standard deviations of
+/// the default pose noise, so every arrival an agent detects is a visit.
+/// The SIL harness's rule, and the fleet view's (`crate::view::state`).
+pub const VISIT_RADIUS_M: f32 = 0.6;
+
 /// One row of the per-second time series.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Sample {

@@ -63,7 +63,7 @@ use zenoh::Wait;
 
 use crate::faults::LossModel;
 use crate::kinematics::{KinematicLimits, PoseNoise, Unicycle};
-use crate::metrics::IdlenessTracker;
+use crate::metrics::{IdlenessTracker, VISIT_RADIUS_M};
 use crate::scenario::{RunOutput, Scenario, ScenarioError};
 use crate::view::{
     self, channels::HarnessEvent, channels::Viewer, scale::IdlenessScale, state::FleetView,
@@ -193,11 +193,6 @@ fn write_key_file(path: &std::path::Path, key: &FleetKeyHex) -> std::io::Result<
         .open(path)?;
     writeln!(f, "{}", key.0)
 }
-
-/// Distance within which a robot's true position counts as a visit,
-/// metres: the agents' arrival tolerance plus five standard deviations of
-/// the default pose noise, so every arrival an agent detects is a visit.
-pub const VISIT_RADIUS_M: f32 = 0.6;
 
 /// The agents' arrival tolerance (their `goal_tolerance_m`), metres.
 pub const ARRIVAL_TOLERANCE_M: f32 = 0.5;
@@ -1396,29 +1391,7 @@ fn run_metadata(
         ("harness".to_string(), "hil-sim sil".to_string()),
         ("speedup".to_string(), cfg.speedup.to_string()),
     ]);
-    view::sinks::metadata(mcap, path, record::RUN_METADATA, run)?;
-    view::sinks::metadata(mcap, path, view::snapshot::MAP_METADATA, map_metadata(map))?;
-    view::sinks::metadata(mcap, path, "magec.versions", versions())
-}
-
-/// A map as recording metadata.
-pub fn map_metadata(map: &Map) -> std::collections::BTreeMap<String, String> {
-    std::collections::BTreeMap::from([
-        ("name".to_string(), map.name().to_string()),
-        (
-            "graph".to_string(),
-            firmware_agent::map::to_graph_format(map),
-        ),
-    ])
-}
-
-/// The versions a recording names.
-pub fn versions() -> std::collections::BTreeMap<String, String> {
-    std::collections::BTreeMap::from([
-        ("hil_sim".to_string(), env!("CARGO_PKG_VERSION").to_string()),
-        ("proto".to_string(), proto::PROTOCOL_VERSION.to_string()),
-        ("log_format".to_string(), LOG_VERSION.to_string()),
-    ])
+    view::sinks::run_metadata(mcap, path, run, map)
 }
 
 /// Handles one frame seen on the fleet's keys: record it, and keep what the

@@ -21,16 +21,13 @@ use crate::view::channels::{
     FRAME_ENCODING, HARNESS_CLOCK_TOPIC, HARNESS_EVENTS_TOPIC, HarnessEvent,
 };
 use crate::view::recording::{self, Recording, RecordingError};
+use crate::view::sinks::RUN_METADATA;
 use proto::keys::Key;
 use proto::{AgentId, FleetId};
 use serde::{Deserialize, Serialize};
 
 /// Version of the log format; the reader refuses others.
 pub const LOG_VERSION: u32 = 1;
-
-/// The MCAP metadata record holding the run's [`Header`] (entry `header`,
-/// JSON).
-pub const RUN_METADATA: &str = "magec.run";
 
 /// The first line.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

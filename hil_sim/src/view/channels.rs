@@ -17,6 +17,7 @@ use foxglove::messages::{
     SpherePrimitive, TextPrimitive, Timestamp, Vector3, line_primitive, log,
 };
 use foxglove::{Channel, Context, PartialMetadata, RawChannel, Schema};
+use proto::keys::Key;
 use proto::{AgentId, FleetKey};
 use serde::Serialize;
 
@@ -192,15 +193,18 @@ impl Viewer {
             });
             ch.log_with_meta(bytes, at(log_ns));
         }
-        if let Some(Key::Telemetry { id, .. }) = Key::parse(key_text) {
+        let key = Key::parse(key_text);
+        if let Some(Key::Telemetry { id, .. }) = key {
             let ch = inner.telemetry.entry(id).or_insert_with(|| {
                 json_channel(&self.ctx, &format!("{TELEMETRY_PREFIX}{id}"), None)
             });
             ch.log_with_meta(bytes, at(log_ns));
         }
-        inner
-            .reader
-            .frame(&mut inner.view, key_text, bytes, &mut inner.pending);
+        if let Some(key) = key {
+            inner
+                .reader
+                .frame(&mut inner.view, key, key_text, bytes, &mut inner.pending);
+        }
         self.flush_events(inner, log_ns);
     }
 
@@ -278,8 +282,6 @@ impl Viewer {
         }
     }
 }
-
-use proto::keys::Key;
 
 fn colour((r, g, b): (f64, f64, f64), a: f64) -> Option<Color> {
     Some(Color { r, g, b, a })

@@ -41,15 +41,7 @@ pub fn record_run(
         ),
         ("harness".to_string(), "hil-sim run".to_string()),
     ]);
-    let meta = |name: &str, entries| {
-        sinks::metadata(&mcap, path, name, entries).map_err(|e| e.to_string())
-    };
-    meta(crate::sil::record::RUN_METADATA, run)?;
-    meta(
-        super::snapshot::MAP_METADATA,
-        crate::sil::map_metadata(&map),
-    )?;
-    meta("magec.versions", crate::sil::versions())?;
+    sinks::run_metadata(&mcap, path, run, &map).map_err(|e| e.to_string())?;
     let mut lost = vec![false; scenario.agents];
     let mut watch = |w: &World<'_>| show(&viewer, w, &mut lost);
     let out = scenario

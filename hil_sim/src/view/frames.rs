@@ -79,19 +79,18 @@ impl FrameReader {
         self.refusals
     }
 
-    /// One frame published on `key_text`: applied to `view` if it verifies,
-    /// refused (counted, and an event) if not. Keys outside the fleet's
-    /// protocol are ignored (another program's traffic under the prefix).
+    /// One frame published on `key` (`key_text`, as parsed by the caller):
+    /// applied to `view` if it verifies, refused (counted, and an event) if
+    /// not. Keys outside the fleet's protocol never get here (another
+    /// program's traffic under the prefix: the caller's parse fails).
     pub fn frame(
         &mut self,
         view: &mut FleetView,
+        key: Key,
         key_text: &str,
         bytes: &[u8],
         events: &mut Vec<FleetEvent>,
     ) {
-        let Some(key) = Key::parse(key_text) else {
-            return;
-        };
         if key_fleet(&key) != self.fleet {
             return;
         }
@@ -372,6 +371,7 @@ mod tests {
         };
         reader.frame(
             &mut view,
+            Key::parse(POSE).unwrap(),
             POSE,
             &frame(&key, 3, 1, 1, 4.0, pose(10.0)),
             &mut events,
@@ -393,11 +393,12 @@ mod tests {
             (POSE, frame(&key, 4, 1, 1, 5.0, pose(20.0))),
             ("magec/3/robot/0/goal", frame(&key, 3, 1, 1, 5.0, goal)),
         ] {
-            reader.frame(&mut view, k, &bytes, &mut events);
+            reader.frame(&mut view, Key::parse(k).unwrap(), k, &bytes, &mut events);
         }
         // The first, good frame again: a replay.
         reader.frame(
             &mut view,
+            Key::parse(POSE).unwrap(),
             POSE,
             &frame(&key, 3, 1, 1, 4.0, pose(10.0)),
             &mut events,
@@ -428,6 +429,7 @@ mod tests {
         for _ in 0..100 {
             reader.frame(
                 &mut view,
+                Key::parse(POSE).unwrap(),
                 POSE,
                 &frame(&forger, 3, 1, 1, 5.0, pose(20.0)),
                 &mut events,
@@ -437,12 +439,14 @@ mod tests {
         assert_eq!(events.len(), 4, "{:?}", &events[4..]);
         reader.frame(
             &mut view,
+            Key::parse(POSE).unwrap(),
             POSE,
             &frame(&key, 3, 1, 2, 5.5, pose(11.0)),
             &mut events,
         );
         reader.frame(
             &mut view,
+            Key::parse(POSE).unwrap(),
             POSE,
             &frame(&forger, 3, 1, 1, 5.0, pose(20.0)),
             &mut events,
@@ -469,6 +473,7 @@ mod tests {
         };
         reader.frame(
             &mut view,
+            Key::parse("magec/3/agent/0/visit").unwrap(),
             "magec/3/agent/0/visit",
             &frame(&key, 3, 0, 5, 10.0, visit.clone()),
             &mut ev,
@@ -476,6 +481,7 @@ mod tests {
         assert_eq!(view.idleness_doc().nodes[2], 1.0);
         reader.frame(
             &mut view,
+            Key::parse("magec/3/agent/0/visit").unwrap(),
             "magec/3/agent/0/visit",
             &frame(&key, 3, 0, 6, 11.0, visit),
             &mut ev,
@@ -489,6 +495,7 @@ mod tests {
         let notice = Body::AttritionNotice { lost: 2 };
         reader.frame(
             &mut view,
+            Key::parse("magec/3/agent/0/coord").unwrap(),
             "magec/3/agent/0/coord",
             &frame(&key, 3, 0, 6, 12.0, notice),
             &mut ev,
@@ -511,6 +518,7 @@ mod tests {
         };
         reader.frame(
             &mut view,
+            Key::parse("magec/3/telemetry/1").unwrap(),
             "magec/3/telemetry/1",
             doc(2, 0).as_bytes(),
             &mut ev,
@@ -519,12 +527,14 @@ mod tests {
         let before = ev.len();
         reader.frame(
             &mut view,
+            Key::parse("magec/3/telemetry/1").unwrap(),
             "magec/3/telemetry/1",
             doc(1, 1).as_bytes(),
             &mut ev,
         );
         reader.frame(
             &mut view,
+            Key::parse("magec/3/telemetry/1").unwrap(),
             "magec/3/telemetry/1",
             doc(1, 1).as_bytes(),
             &mut ev,

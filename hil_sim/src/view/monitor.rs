@@ -123,9 +123,8 @@ pub fn run(cfg: &MonitorConfig) -> Result<MonitorReport, MonitorError> {
         ..a.link.clone()
     };
     let zconf = zenoh_config(&settings).map_err(|e| MonitorError::Config(e.to_string()))?;
-    let map_meta = crate::sil::map_metadata(&map);
     let viewer = Arc::new(Viewer::new(
-        FleetView::new(map, a.fleet_size),
+        FleetView::new(map.clone(), a.fleet_size),
         a.fleet,
         key,
         cfg.scale,
@@ -146,9 +145,7 @@ pub fn run(cfg: &MonitorConfig) -> Result<MonitorReport, MonitorError> {
                     serde_json::to_string(&a.redacted()).unwrap_or_default(),
                 ),
             ]);
-            sinks::metadata(&mcap, path, crate::sil::record::RUN_METADATA, run)?;
-            sinks::metadata(&mcap, path, super::snapshot::MAP_METADATA, map_meta)?;
-            sinks::metadata(&mcap, path, "magec.versions", crate::sil::versions())?;
+            sinks::run_metadata(&mcap, path, run, &map)?;
             Some((mcap, path))
         }
     };
@@ -157,6 +154,7 @@ pub fn run(cfg: &MonitorConfig) -> Result<MonitorReport, MonitorError> {
         .map_err(|e| MonitorError::Zenoh(e.to_string()))?;
     let seen = Arc::new(std::sync::atomic::AtomicU64::new(0));
     let feed = Feed::start(viewer.clone());
+    let publisher = feed.sender();
     let subs = subscribe(&session, &feed, a.fleet, seen.clone())
         .map_err(|e| MonitorError::Zenoh(e.to_string()))?;
     let stop = Arc::new(AtomicBool::new(false));
@@ -176,12 +174,13 @@ pub fn run(cfg: &MonitorConfig) -> Result<MonitorReport, MonitorError> {
     let started = Instant::now();
     let mut publications = 0;
     while !stop.load(Ordering::Relaxed) && cfg.duration.is_none_or(|d| started.elapsed() < d) {
-        viewer.publish(unix_ns());
+        publisher.publish(unix_ns());
         publications += 1;
         std::thread::sleep(period);
     }
     drop(subs);
     let _ = session.close().wait();
+    drop(publisher);
     feed.finish();
     sinks::stop(server);
     if let Some((mcap, path)) = recording {

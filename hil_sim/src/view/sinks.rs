@@ -11,6 +11,7 @@ use std::io::BufWriter;
 use std::path::Path;
 use std::sync::Arc;
 
+use firmware_agent::map::Map;
 use foxglove::{
     Context, McapCompression, McapWriteOptions, McapWriterHandle, WebSocketServer,
     WebSocketServerHandle,
@@ -23,6 +24,13 @@ pub const DEFAULT_MONITOR_ADDRESS: &str = "127.0.0.1:8765";
 
 /// Chunk size before compression, bytes.
 const CHUNK_BYTES: u64 = 1 << 20;
+
+/// The metadata records of a recording: the run (scenario, configuration,
+/// harness; for a SIL run the JSON-lines log's header), the map as `.graph`
+/// text (`name`, `graph`: a recording needs nothing beside it), versions.
+pub const RUN_METADATA: &str = "magec.run";
+pub const MAP_METADATA: &str = "magec.map";
+pub const VERSIONS_METADATA: &str = "magec.versions";
 
 /// Why a sink could not be set up.
 #[derive(Debug, thiserror::Error)]
@@ -67,6 +75,30 @@ pub fn metadata(
             path: path.display().to_string(),
             problem: e.to_string(),
         })
+}
+
+/// Writes the three metadata records: `run` as [`RUN_METADATA`], `map`,
+/// and the versions.
+pub fn run_metadata(
+    mcap: &Mcap,
+    path: &Path,
+    run: BTreeMap<String, String>,
+    map: &Map,
+) -> Result<(), SinkError> {
+    metadata(mcap, path, RUN_METADATA, run)?;
+    let graph = BTreeMap::from([
+        ("name".to_string(), map.name().to_string()),
+        (
+            "graph".to_string(),
+            firmware_agent::map::to_graph_format(map),
+        ),
+    ]);
+    metadata(mcap, path, MAP_METADATA, graph)?;
+    let versions = BTreeMap::from([
+        ("hil_sim".to_string(), env!("CARGO_PKG_VERSION").to_string()),
+        ("proto".to_string(), proto::PROTOCOL_VERSION.to_string()),
+    ]);
+    metadata(mcap, path, VERSIONS_METADATA, versions)
 }
 
 /// Closes the recording (summary, index, end magic).

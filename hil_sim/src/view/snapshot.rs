@@ -21,9 +21,7 @@ use super::scale::IdlenessScale;
 use super::state::{IdlenessDoc, RobotsDoc};
 use crate::font::FONT;
 
-/// The metadata record holding the map (`graph`: the `.graph` text,
-/// `name`: its name).
-pub const MAP_METADATA: &str = "magec.map";
+use super::sinks::MAP_METADATA;
 
 /// Why no snapshot was drawn.
 #[derive(Debug, thiserror::Error)]

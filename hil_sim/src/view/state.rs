@@ -12,9 +12,9 @@ use firmware_agent::map::Map;
 use proto::{AgentId, NodeId};
 use serde::{Deserialize, Serialize};
 
-/// A robot this close to a node (metres) visits it: the harness's own rule
-/// (`hil_sim::sil::VISIT_RADIUS_M`), so the view's idleness is the harness's.
-pub const VISIT_RADIUS_M: f32 = crate::sil::VISIT_RADIUS_M;
+/// A robot this close to a node (metres) visits it: the harness's own rule,
+/// so the view's idleness is the harness's.
+pub use crate::metrics::VISIT_RADIUS_M;
 
 /// One robot as last seen.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
