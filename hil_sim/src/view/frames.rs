@@ -355,6 +355,17 @@ mod tests {
         proto::encode(&msg, key, &mut buf).unwrap().to_vec()
     }
 
+    /// A frame on `key_text`, parsed as the viewer does.
+    fn apply(
+        reader: &mut FrameReader,
+        view: &mut FleetView,
+        key_text: &str,
+        bytes: &[u8],
+        events: &mut Vec<FleetEvent>,
+    ) {
+        reader.frame(view, Key::parse(key_text).unwrap(), key_text, bytes, events);
+    }
+
     const POSE: &str = "magec/3/robot/1/pose";
 
     #[test]
@@ -369,9 +380,9 @@ mod tests {
             y_m: 0.0,
             heading_rad: 0.0,
         };
-        reader.frame(
+        apply(
+            &mut reader,
             &mut view,
-            Key::parse(POSE).unwrap(),
             POSE,
             &frame(&key, 3, 1, 1, 4.0, pose(10.0)),
             &mut events,
@@ -393,12 +404,12 @@ mod tests {
             (POSE, frame(&key, 4, 1, 1, 5.0, pose(20.0))),
             ("magec/3/robot/0/goal", frame(&key, 3, 1, 1, 5.0, goal)),
         ] {
-            reader.frame(&mut view, Key::parse(k).unwrap(), k, &bytes, &mut events);
+            apply(&mut reader, &mut view, k, &bytes, &mut events);
         }
         // The first, good frame again: a replay.
-        reader.frame(
+        apply(
+            &mut reader,
             &mut view,
-            Key::parse(POSE).unwrap(),
             POSE,
             &frame(&key, 3, 1, 1, 4.0, pose(10.0)),
             &mut events,
@@ -427,9 +438,9 @@ mod tests {
         assert_eq!(view.now_s(), 4.0, "nor the clock");
         // A flood: each one counted, told once per key, kind and second.
         for _ in 0..100 {
-            reader.frame(
+            apply(
+                &mut reader,
                 &mut view,
-                Key::parse(POSE).unwrap(),
                 POSE,
                 &frame(&forger, 3, 1, 1, 5.0, pose(20.0)),
                 &mut events,
@@ -437,16 +448,16 @@ mod tests {
         }
         assert_eq!(reader.refusals().frames, 105);
         assert_eq!(events.len(), 4, "{:?}", &events[4..]);
-        reader.frame(
+        apply(
+            &mut reader,
             &mut view,
-            Key::parse(POSE).unwrap(),
             POSE,
             &frame(&key, 3, 1, 2, 5.5, pose(11.0)),
             &mut events,
         );
-        reader.frame(
+        apply(
+            &mut reader,
             &mut view,
-            Key::parse(POSE).unwrap(),
             POSE,
             &frame(&forger, 3, 1, 1, 5.0, pose(20.0)),
             &mut events,
@@ -471,17 +482,17 @@ mod tests {
             node: 2,
             time_s: 9.0,
         };
-        reader.frame(
+        apply(
+            &mut reader,
             &mut view,
-            Key::parse("magec/3/agent/0/visit").unwrap(),
             "magec/3/agent/0/visit",
             &frame(&key, 3, 0, 5, 10.0, visit.clone()),
             &mut ev,
         );
         assert_eq!(view.idleness_doc().nodes[2], 1.0);
-        reader.frame(
+        apply(
+            &mut reader,
             &mut view,
-            Key::parse("magec/3/agent/0/visit").unwrap(),
             "magec/3/agent/0/visit",
             &frame(&key, 3, 0, 6, 11.0, visit),
             &mut ev,
@@ -493,9 +504,9 @@ mod tests {
         );
         reader.token(&mut view, 1, false, &mut ev);
         let notice = Body::AttritionNotice { lost: 2 };
-        reader.frame(
+        apply(
+            &mut reader,
             &mut view,
-            Key::parse("magec/3/agent/0/coord").unwrap(),
             "magec/3/agent/0/coord",
             &frame(&key, 3, 0, 6, 12.0, notice),
             &mut ev,
@@ -516,25 +527,25 @@ mod tests {
             serde_json::json!({"id": id, "robot": {"goals_rejected": rejected, "goal_node": 2}})
                 .to_string()
         };
-        reader.frame(
+        apply(
+            &mut reader,
             &mut view,
-            Key::parse("magec/3/telemetry/1").unwrap(),
             "magec/3/telemetry/1",
             doc(2, 0).as_bytes(),
             &mut ev,
         );
         assert_eq!(reader.refusals().telemetry, 1);
         let before = ev.len();
-        reader.frame(
+        apply(
+            &mut reader,
             &mut view,
-            Key::parse("magec/3/telemetry/1").unwrap(),
             "magec/3/telemetry/1",
             doc(1, 1).as_bytes(),
             &mut ev,
         );
-        reader.frame(
+        apply(
+            &mut reader,
             &mut view,
-            Key::parse("magec/3/telemetry/1").unwrap(),
             "magec/3/telemetry/1",
             doc(1, 1).as_bytes(),
             &mut ev,
