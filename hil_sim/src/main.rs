@@ -117,6 +117,9 @@ struct SilArgs {
     /// With --robot-interface ros2: where the agents' sensing comes from, `onboard` (computed by each agent from its pose, belief and peers' state messages: what a plain ROS robot allows, the default) or `frames` (the harness publishes each robot's sense frames, as for this project's robots: a robot with a perception process beside Nav2).
     #[arg(long, value_enum)]
     ros_sensing: Option<RosSensing>,
+    /// With --robot-interface ros2: the agents' `robot.result_grace_s`, fleet seconds a robot may stand at its goal without Nav2's result before the agent takes the arrival from the pose (default: the agent's, 5 s).
+    #[arg(long, value_name = "SECONDS")]
+    ros_result_grace_s: Option<f64>,
     /// With --robot-interface ros2: a fault of the simulated Nav2, KIND@FROM:FOR[:ROBOT] in simulated seconds (repeatable); KIND is reject, abort, slow-result, no-attachment, wrong-hash or router-down; without ROBOT, every robot.
     #[arg(long, value_name = "FAULT")]
     nav2_fault: Vec<sil::nav2::Nav2Fault>,
@@ -315,6 +318,13 @@ fn sil(a: SilArgs) -> Result<(), String> {
                 .into(),
         );
     }
+    if let Some(g) = a.ros_result_grace_s
+        && !(g.is_finite() && g > 0.0)
+    {
+        return Err(format!(
+            "--ros-result-grace-s {g}: must be positive and finite (seconds)"
+        ));
+    }
     match a.robot_interface {
         RobotInterface::Ros2 => {
             if let Some(f) = a
@@ -342,6 +352,7 @@ fn sil(a: SilArgs) -> Result<(), String> {
                     RosSensing::Onboard => Sensing::Onboard,
                     RosSensing::Frames => Sensing::Frames,
                 },
+                result_grace_s: a.ros_result_grace_s,
             })
         }
         RobotInterface::Magec if !a.nav2_fault.is_empty() => {
@@ -352,6 +363,9 @@ fn sil(a: SilArgs) -> Result<(), String> {
         }
         RobotInterface::Magec if a.ros_sensing.is_some() => {
             return Err("--ros-sensing needs --robot-interface ros2".into());
+        }
+        RobotInterface::Magec if a.ros_result_grace_s.is_some() => {
+            return Err("--ros-result-grace-s needs --robot-interface ros2".into());
         }
         RobotInterface::Magec => {}
     }

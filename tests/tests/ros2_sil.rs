@@ -17,7 +17,7 @@ use std::process::Command;
 use serde_json::Value;
 use tests::{binaries, run_json};
 
-fn sil(name: &str, port: u16, args: &[&str]) -> Value {
+fn sil(name: &str, port: u16, speedup: u32, args: &[&str]) -> Value {
     let bin = binaries();
     let dir = std::env::temp_dir().join(format!("magec-e2e-ros2-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
@@ -32,7 +32,7 @@ fn sil(name: &str, port: u16, args: &[&str]) -> Value {
                 "--seed",
                 "0",
                 "--speedup",
-                "20",
+                &speedup.to_string(),
             ])
             .args([
                 "--robot-interface",
@@ -82,7 +82,7 @@ fn nav2_faults_are_counted_named_and_survived() {
     for f in &faults {
         args.extend(["--nav2-fault", f]);
     }
-    let out = sil("faults", port(0), &args);
+    let out = sil("faults", port(0), 20, &args);
     healthy(&out);
     let ros2 = &out["ros2"];
     assert_eq!(ros2["dialect"], "rmw_zenoh");
@@ -154,6 +154,7 @@ fn a_dds_robot_behind_zenoh_bridge_ros2dds_patrols() {
     let out = sil(
         "ros2dds",
         port(100),
+        20,
         &[
             "--duration",
             "150",
@@ -194,6 +195,47 @@ fn a_dds_robot_behind_zenoh_bridge_ros2dds_patrols() {
     assert!(out["decisions"].as_u64().unwrap() >= 4, "{out:#}");
 }
 
+/// Nav2 answers `get_result` when the goal ends, which may be minutes
+/// after it was asked; a Zenoh query ends after 10 s unless its client asks
+/// for more. With results held back (`slow-result`) at real time and the
+/// agents told to wait for them (a grace longer than the hold), every
+/// result must reach its agent through a query that waited longer than
+/// that: none lost, none taken from the pose or the status topic instead.
+#[test]
+fn a_result_after_more_than_ten_seconds_still_arrives() {
+    let out = sil(
+        "slow",
+        port(200),
+        1,
+        &[
+            "--duration",
+            "60",
+            "--attrition",
+            "none",
+            "--nav2-fault",
+            "slow-result@0:60",
+            "--ros-result-grace-s",
+            "60",
+        ],
+    );
+    healthy(&out);
+    for a in out["agents_report"].as_array().unwrap() {
+        let robot = &a["telemetry"]["robot"];
+        assert!(robot["goals_succeeded"].as_u64().unwrap() >= 1, "{robot:#}");
+        for lost in ["results_lost", "results_late", "results_from_status"] {
+            assert_eq!(robot[lost], 0, "{lost}: {robot:#}");
+        }
+    }
+    for r in out["ros2"]["robots"].as_array().unwrap() {
+        // SLOW_RESULT_S (20 s) after the robot reached its goal, at 1x.
+        let waited = r["longest_result_wait_ms"].as_u64().unwrap();
+        assert!(
+            waited > 15_000,
+            "the longest get_result waited {waited} ms: {r:#}"
+        );
+    }
+}
+
 #[test]
 fn bad_ros2_options_are_refused_naming_them() {
     let bin = binaries();
@@ -209,6 +251,14 @@ fn bad_ros2_options_are_refused_naming_them() {
         (
             &["--ros-sensing", "frames"][..],
             "--ros-sensing needs --robot-interface ros2",
+        ),
+        (
+            &["--ros-result-grace-s", "30"][..],
+            "--ros-result-grace-s needs --robot-interface ros2",
+        ),
+        (
+            &["--robot-interface", "ros2", "--ros-result-grace-s=-1"][..],
+            "--ros-result-grace-s -1: must be positive and finite",
         ),
         (
             &[

@@ -1359,6 +1359,9 @@ fn agent_configs(cfg: &SilConfig, info: &InformationModel, origins: &[NodeId]) -
                         router: format!("tcp/127.0.0.1:{}", router_port(cfg.base_port, i)),
                         dialect: plan.dialect,
                         sensing: plan.sensing,
+                        result_grace_s: plan
+                            .result_grace_s
+                            .unwrap_or(Ros2Settings::default().result_grace_s),
                         ..Ros2Settings::default()
                     }),
                 },

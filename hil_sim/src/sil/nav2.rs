@@ -80,6 +80,10 @@ pub struct Ros2Plan {
     /// each robot's sense frames as it does for this project's robots (a
     /// perception process on the robot, beside Nav2).
     pub sensing: Sensing,
+    /// The agents' `robot.result_grace_s` (fleet seconds a robot stands at
+    /// its goal without a result before taking the arrival from its pose);
+    /// `None`: the agent's default.
+    pub result_grace_s: Option<f64>,
 }
 
 /// What one robot's Nav2 did.
@@ -99,6 +103,10 @@ pub struct Nav2Counters {
     pub malformed_requests: u64,
     /// Times the router went down and came back.
     pub router_restarts: u64,
+    /// The longest a get_result query waited for its goal to end before
+    /// it was answered, wall milliseconds (a Zenoh query's default timeout
+    /// is 10 s: an answer after longer shows the client asked without it).
+    pub longest_result_wait_ms: u64,
 }
 
 /// What one step publishes besides the robot's pose.

@@ -4,6 +4,8 @@
 
 use firmware_agent::robot::ros2::msgs::{self, Time, Uuid, status};
 use firmware_agent::robot::ros2::wire::{Attachment, Dialect};
+use std::time::Instant;
+
 use zenoh::Wait;
 use zenoh::query::Query;
 
@@ -28,8 +30,8 @@ pub(super) struct ServerState {
     pub(super) goals: Vec<GoalRec>,
     /// Index in `goals` of the executing goal.
     pub(super) executing: Option<usize>,
-    /// get_result queries waiting for their goal to end.
-    pub(super) waiting: Vec<(Uuid, Query)>,
+    /// get_result queries waiting for their goal to end, and since when.
+    pub(super) waiting: Vec<(Uuid, Query, Instant)>,
     pub(super) faults: Active,
     pub(super) now_s: f64,
     pub(super) counters: Nav2Counters,
@@ -69,10 +71,13 @@ impl ServerState {
         self.status_changed = true;
         let (ready, rest): (Vec<_>, Vec<_>) = std::mem::take(&mut self.waiting)
             .into_iter()
-            .partition(|(gid, _)| *gid == id);
+            .partition(|(gid, _, _)| *gid == id);
         self.waiting = rest;
-        for (_, q) in ready {
+        for (_, q, since) in ready {
             self.reply_result(&q, s);
+            let waited = u64::try_from(since.elapsed().as_millis()).unwrap_or(u64::MAX);
+            let longest = &mut self.counters.longest_result_wait_ms;
+            *longest = (*longest).max(waited);
         }
     }
 
@@ -180,7 +185,7 @@ impl ServerState {
                 let s = g.status;
                 self.reply_result(&q, s);
             }
-            Some(_) => self.waiting.push((id, q)),
+            Some(_) => self.waiting.push((id, q, Instant::now())),
             // Unknown goal: rclcpp answers with status UNKNOWN.
             None => self.reply_result(&q, status::UNKNOWN),
         }
