@@ -38,10 +38,10 @@ use serde::Serialize;
 use crate::belief::{Belief, CLOCK_SKEW_S};
 use crate::loss::ReceiveLoss;
 use crate::map::Map;
-use crate::observation::Location;
+use crate::perception::{Location, Perception};
 use crate::robot::RobotMode;
 use crate::robot::ros2::Ros2Status;
-use crate::strategy::{Context, MessageContext, Perception, Strategy, WAIT_S};
+use crate::strategy::{Context, MessageContext, Strategy, WAIT_S};
 
 /// Most frames waiting to be published. One decision queues at most a
 /// decision record, a goal and the strategy's messages; the periodic state,

@@ -5,6 +5,8 @@
 //! - [`belief`]: what one agent believes about node idleness;
 //! - [`inform`]: the information model (digests, loss notices) every
 //!   simulation and the agent share;
+//! - [`perception`]: what a robot perceives within its radius, and where
+//!   robots are on the graph;
 //! - [`observation`]: the learned policy's input contract;
 //! - [`strategy`]: the decision rules, one trait for all;
 //! - [`policy`]: the learned actor (ONNX) run by tract;
@@ -20,6 +22,7 @@ pub mod link;
 pub mod loss;
 pub mod map;
 pub mod observation;
+pub mod perception;
 pub mod policy;
 pub mod robot;
 pub mod strategy;

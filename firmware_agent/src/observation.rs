@@ -46,12 +46,11 @@
 //! An exported model records [`OBSERVATION_VERSION`]; the runtime refuses a
 //! model built for another version.
 
-use nalgebra::Point2;
 use proto::{AgentId, NodeId};
 
 use crate::belief::Belief;
 use crate::map::{MAX_DEGREE, Map};
-use crate::strategy::Perception;
+use crate::perception::{Location, Perception};
 
 /// Version of this contract. Bump it whenever a feature, its order or its
 /// normalisation changes.
@@ -99,28 +98,6 @@ impl ObservationLimits {
     /// node up to 1 + 15 edges, each both ways.
     pub fn max_edges(&self) -> usize {
         self.max_map_nodes * MAX_DEGREE + 2 * self.max_agents * (1 + MAX_DEGREE)
-    }
-}
-
-/// Where an agent is on the graph.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub enum Location {
-    AtNode(NodeId),
-    /// On the edge between `from` and `to`, at `position`.
-    OnEdge {
-        from: NodeId,
-        to: NodeId,
-        position: Point2<f32>,
-    },
-}
-
-impl Location {
-    /// Where on the plane: the node's position, or the point on the edge.
-    pub fn position(&self, map: &Map) -> Point2<f32> {
-        match *self {
-            Location::AtNode(u) => map.position(u),
-            Location::OnEdge { position, .. } => position,
-        }
     }
 }
 
@@ -539,6 +516,7 @@ impl Observer {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use nalgebra::Point2;
     use proto::{Body, MONITOR_ID};
 
     /// 0 — 1 — 2 in a row, 2 m then 4 m.

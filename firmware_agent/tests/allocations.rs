@@ -188,7 +188,7 @@ fn a_decision_allocates_only_inside_tract() {
 #[test]
 fn observing_allocates_nothing() {
     use firmware_agent::observation::Observer;
-    use firmware_agent::strategy::Blind;
+    use firmware_agent::perception::Blind;
     let map = shipped("cumberland").unwrap();
     let limits = ObservationLimits {
         max_map_nodes: map.node_count(),

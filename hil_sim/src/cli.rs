@@ -7,7 +7,6 @@ use std::path::{Path, PathBuf};
 use firmware_agent::inform::{InformationModel, LossNotices};
 use firmware_agent::strategy::StrategyKind;
 
-use crate::metrics::Sample;
 use crate::scenario::{RunOutput, Scenario, StartMode};
 
 /// The flags that define a scenario, shared by `hil-sim run` and
@@ -238,26 +237,8 @@ pub fn write_outputs(
     summary: &serde_json::Value,
 ) -> std::io::Result<()> {
     std::fs::create_dir_all(dir)?;
-    write_timeseries(&dir.join("timeseries.csv"), &out.series)?;
+    crate::metrics::write_timeseries(&dir.join("timeseries.csv"), &out.series)?;
     std::fs::write(dir.join("summary.json"), format!("{summary:#}\n"))
-}
-
-/// Writes the per-second series as CSV, one row per simulated second.
-pub fn write_timeseries(path: &Path, series: &[Sample]) -> std::io::Result<()> {
-    use std::io::Write;
-    let mut csv = std::io::BufWriter::new(std::fs::File::create(path)?);
-    writeln!(
-        csv,
-        "t_s,avg_idleness_s,max_idleness_s,stddev_idleness_s,agents_alive"
-    )?;
-    for s in series {
-        writeln!(
-            csv,
-            "{},{:.6},{:.6},{:.6},{}",
-            s.t_s, s.avg_idleness_s, s.max_idleness_s, s.stddev_idleness_s, s.agents_alive
-        )?;
-    }
-    csv.flush()
 }
 
 pub fn print_summary(sc: &Scenario, out: &RunOutput) {

@@ -18,6 +18,8 @@
 //! averaged over the run (the paper's shaded band); the interval standard
 //! deviation is reported too.
 
+use std::path::Path;
+
 use serde::{Deserialize, Serialize};
 
 /// Distance within which a robot's true position counts as a visit,
@@ -34,6 +36,24 @@ pub struct Sample {
     pub max_idleness_s: f64,
     pub stddev_idleness_s: f64,
     pub agents_alive: usize,
+}
+
+/// Writes the per-second series as CSV, one row per simulated second.
+pub fn write_timeseries(path: &Path, series: &[Sample]) -> std::io::Result<()> {
+    use std::io::Write;
+    let mut csv = std::io::BufWriter::new(std::fs::File::create(path)?);
+    writeln!(
+        csv,
+        "t_s,avg_idleness_s,max_idleness_s,stddev_idleness_s,agents_alive"
+    )?;
+    for s in series {
+        writeln!(
+            csv,
+            "{},{:.6},{:.6},{:.6},{}",
+            s.t_s, s.avg_idleness_s, s.max_idleness_s, s.stddev_idleness_s, s.agents_alive
+        )?;
+    }
+    csv.flush()
 }
 
 /// The summary of a run's idleness.

@@ -378,7 +378,7 @@ impl<'m> PatrolEnv<'m> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use firmware_agent::strategy::Perception;
+    use firmware_agent::perception::Perception;
     use nalgebra::Point2;
 
     /// A square 0-1-2-3 of 10 m sides.

@@ -12,7 +12,8 @@ use burn::tensor::Device;
 use burn::tensor::activation::log_softmax;
 use firmware_agent::belief::Belief;
 use firmware_agent::map::shipped;
-use firmware_agent::observation::{KnownAgent, Location, Observation, ObservationLimits};
+use firmware_agent::observation::{KnownAgent, Observation, ObservationLimits};
+use firmware_agent::perception::Location;
 use model_export::batch::ObsBatch;
 use model_export::model::{Actor, ActorConfig, parameter_count};
 

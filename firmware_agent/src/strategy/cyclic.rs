@@ -60,7 +60,8 @@ mod tests {
     use super::*;
     use crate::belief::Belief;
     use crate::map::Map;
-    use crate::strategy::{Blind, Context};
+    use crate::perception::Blind;
+    use crate::strategy::Context;
     use nalgebra::Point2;
 
     #[test]

@@ -32,7 +32,7 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::belief::Belief;
 use crate::map::Map;
-use crate::observation::Location;
+use crate::perception::Perception;
 use crate::policy::{Model, PolicyError, Selection};
 use crate::tour::Tour;
 
@@ -50,24 +50,6 @@ pub use random::RandomWalk;
 
 /// How long a robot waits when its strategy keeps it where it is.
 pub const WAIT_S: f64 = 1.0;
-
-/// What the robot perceives right now within its observation radius. The
-/// world (or the robot's sensors) implements it; strategies only read it.
-pub trait Perception {
-    /// Calls `f(node, last_visit_s)` for every node within the radius.
-    fn visible_nodes(&self, f: &mut dyn FnMut(NodeId, f64));
-    /// Calls `f(agent, location)` for every other live robot within the
-    /// radius, with where it is on the graph.
-    fn visible_peers(&self, f: &mut dyn FnMut(AgentId, Location));
-}
-
-/// A perception that sees nothing (a robot without sensors, or a test).
-pub struct Blind;
-
-impl Perception for Blind {
-    fn visible_nodes(&self, _: &mut dyn FnMut(NodeId, f64)) {}
-    fn visible_peers(&self, _: &mut dyn FnMut(AgentId, Location)) {}
-}
 
 /// Everything a strategy may use for one decision.
 pub struct Context<'a> {
@@ -354,6 +336,7 @@ pub(crate) fn argmax_random_tie(
 #[cfg(test)]
 pub(crate) mod test_util {
     use super::*;
+    use crate::perception::Blind;
 
     /// Runs one decision of `s` at `node` with a given belief.
     pub fn decide_at(

@@ -6,7 +6,8 @@
 use firmware_agent::NodeId;
 use firmware_agent::belief::Belief;
 use firmware_agent::map::Map;
-use firmware_agent::observation::{KnownAgent, Location, Observation};
+use firmware_agent::observation::{KnownAgent, Observation};
+use firmware_agent::perception::Location;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 

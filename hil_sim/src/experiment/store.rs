@@ -13,9 +13,8 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
-use super::suite::Radius;
-use crate::cli::write_timeseries;
-use crate::metrics::Sample;
+use super::suite::{Radius, join_times};
+use crate::metrics::{Sample, write_timeseries};
 use crate::scenario::{RunOutput, Scenario};
 
 /// The share of the run, at its end, that "idleness at the end" averages
@@ -142,14 +141,6 @@ fn model_hash(s: &Scenario) -> String {
 /// The key of one run: its scenario id and seed.
 pub fn run_key(s: &Scenario) -> String {
     format!("{}-s{}", scenario_id(s), s.seed)
-}
-
-pub fn join_times(times: &[f64], sep: &str) -> String {
-    times
-        .iter()
-        .map(|t| format!("{t}"))
-        .collect::<Vec<_>>()
-        .join(sep)
 }
 
 impl RunRecord {

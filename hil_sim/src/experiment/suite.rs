@@ -156,7 +156,7 @@ impl Setting {
         if self.attrition_s.is_empty() {
             "none".into()
         } else {
-            super::store::join_times(&self.attrition_s, ", ")
+            join_times(&self.attrition_s, ", ")
         }
     }
 
@@ -541,6 +541,16 @@ fn check_positive(v: f64, name: &str) -> Result<(), String> {
     } else {
         Err(format!("{name} must be positive, got {v}"))
     }
+}
+
+/// Attrition times as text, `sep` between them (in run keys, records and
+/// tables).
+pub fn join_times(times: &[f64], sep: &str) -> String {
+    times
+        .iter()
+        .map(|t| format!("{t}"))
+        .collect::<Vec<_>>()
+        .join(sep)
 }
 
 #[cfg(test)]

@@ -33,19 +33,29 @@
 //! (owner-only) for replays, and left out of the run log's configurations.
 
 pub mod campaign;
+mod config;
 pub mod fleet;
 pub mod nav2;
+mod output;
 pub mod record;
 pub mod replay;
 
-use std::path::PathBuf;
+pub use config::{
+    ARRIVAL_TOLERANCE_M, FLEET_KEY_FILE, Freeze, SilConfig, SilError, fresh_fleet_key, router_port,
+};
+use config::{io, write_key_file};
+pub use output::{
+    AgentReport, Detection, FrameCounts, Latency, Nav2RobotReport, ProcessReport, Ros2Report,
+    SilOutput,
+};
+
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, mpsc};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use firmware_agent::agent::ClockSource;
-use firmware_agent::config::{AgentConfig, FaultInjection, FleetKeyHex};
-use firmware_agent::inform::{InformationModel, LossNotices};
+use firmware_agent::config::{AgentConfig, FaultInjection};
+use firmware_agent::inform::InformationModel;
 use firmware_agent::link::{LinkSettings, zenoh_config};
 use firmware_agent::map::Map;
 use firmware_agent::robot::RobotSettings;
@@ -53,330 +63,22 @@ use firmware_agent::robot::ros2::{Ros2Settings, Sensing};
 use nalgebra::Point2;
 use proto::keys::{Key, RobotTopic, Wildcard};
 use proto::{
-    AgentId, Body, Envelope, FleetId, FleetKey, MAX_ENCODED_LEN, MAX_FLEET, MONITOR_ID, Message,
-    NodeId, SeenNode, SeenPeer,
+    AgentId, Body, Envelope, FleetKey, MAX_ENCODED_LEN, MAX_FLEET, MONITOR_ID, Message, NodeId,
+    SeenNode, SeenPeer,
 };
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use serde::Serialize;
 use zenoh::Wait;
 
 use crate::faults::LossModel;
-use crate::kinematics::{KinematicLimits, PoseNoise, Unicycle};
+use crate::kinematics::{KinematicLimits, Unicycle};
 use crate::metrics::{IdlenessTracker, VISIT_RADIUS_M};
-use crate::scenario::{RunOutput, Scenario, ScenarioError};
-use crate::view::{
-    self, channels::HarnessEvent, channels::Viewer, scale::IdlenessScale, state::FleetView,
-};
+use crate::scenario::RunOutput;
+use crate::view::{self, channels::HarnessEvent, channels::Viewer, state::FleetView};
 use crate::world::{Start, WorldSummary, derive_seed};
-use campaign::{CampaignPlan, CampaignReport, FaultKind, InjectedFault, Restart, VisitHistory};
+use campaign::{CampaignPlan, FaultKind, InjectedFault, Restart, VisitHistory};
 use fleet::{AgentProcess, Fate, LivenessEvent};
 use record::{Header, LOG_VERSION, Record, Recorder};
-
-/// An agent frozen with SIGSTOP at `at_s` for `for_s` seconds of simulated
-/// time.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
-pub struct Freeze {
-    pub agent: AgentId,
-    pub at_s: f64,
-    pub for_s: f64,
-}
-
-/// Everything a SIL run needs besides the scenario.
-#[derive(Clone, Debug)]
-pub struct SilConfig {
-    pub scenario: Scenario,
-    /// Simulated seconds per wall-clock second.
-    pub speedup: f64,
-    /// The `firmware-agent` binary.
-    pub agent_bin: PathBuf,
-    /// Where the agents' configurations and logs and the run log go.
-    pub out_dir: PathBuf,
-    /// The harness listens here; agent `i` on `base_port + 1 + i`.
-    pub base_port: u16,
-    pub fleet: FleetId,
-    /// The key every frame of the run is authenticated with.
-    pub fleet_key: FleetKeyHex,
-    /// Liveliness lease of every session, milliseconds of wall time.
-    pub lease_ms: u64,
-    /// Simulation step, seconds.
-    pub step_s: f64,
-    /// Pose messages per simulated second (every step at most).
-    pub pose_hz: f64,
-    /// Sensing messages per simulated second.
-    pub sense_hz: f64,
-    pub noise: PoseNoise,
-    pub freezes: Vec<Freeze>,
-    /// A fault campaign to inject and measure ([`campaign`]).
-    pub campaign: Option<CampaignPlan>,
-    /// How long an agent may take to come up (load its model, join).
-    pub startup_timeout: Duration,
-    /// Robots on ROS 2 / Nav2 ([`nav2`]) instead of this project's robot
-    /// keys, with the Nav2 faults to inject.
-    pub ros2: Option<nav2::Ros2Plan>,
-    /// Also serve the fleet view live to Foxglove on this `HOST:PORT`
-    /// (`hil-sim sil --monitor`); the recording `run.mcap` is written either
-    /// way.
-    pub monitor: Option<String>,
-    /// The idleness colour scale of the view.
-    pub scale: IdlenessScale,
-}
-
-impl SilConfig {
-    /// Defaults for `scenario`: 20× faster than real time, 10 Hz steps and
-    /// poses, 2 Hz sensing, a 1 s lease.
-    pub fn new(scenario: Scenario, agent_bin: PathBuf, out_dir: PathBuf) -> SilConfig {
-        SilConfig {
-            scenario,
-            speedup: 20.0,
-            agent_bin,
-            out_dir,
-            base_port: 17447,
-            fleet: 1,
-            fleet_key: fresh_fleet_key(),
-            lease_ms: 1000,
-            step_s: 0.1,
-            pose_hz: 10.0,
-            sense_hz: 2.0,
-            noise: PoseNoise::default(),
-            freezes: Vec::new(),
-            campaign: None,
-            startup_timeout: Duration::from_secs(60),
-            ros2: None,
-            monitor: None,
-            scale: IdlenessScale::default(),
-        }
-    }
-
-    /// The information model the agents run: the scenario's when it sets
-    /// one (`--digests`, `--loss-notices`), else the onboard agent's
-    /// ([`InformationModel::ONBOARD`]: what a deployed agent does, whatever
-    /// its strategy). Loss notices are always liveliness, each survivor's
-    /// through its injected loss: the SIL, like a fleet of robots, has no
-    /// monitor that knows who was lost.
-    pub fn info(&self) -> Result<InformationModel, SilError> {
-        let info = self.scenario.info.unwrap_or(InformationModel::ONBOARD);
-        match info.loss_notices {
-            LossNotices::Liveliness => Ok(info),
-            LossNotices::Monitor => Err(SilError::MonitorNotices),
-        }
-    }
-}
-
-/// A new fleet key: SHA-256 over the clock, the process and a counter. It
-/// only needs to differ between runs and be unknown to a test's intruder; a
-/// real fleet's key comes from a proper random source
-/// (`openssl rand -hex 32`, docs/deployment.md).
-pub fn fresh_fleet_key() -> FleetKeyHex {
-    use sha2::Digest;
-    static COUNTER: AtomicU64 = AtomicU64::new(0);
-    let mut h = sha2::Sha256::new();
-    h.update(unix_ns().to_le_bytes());
-    h.update(std::process::id().to_le_bytes());
-    h.update(COUNTER.fetch_add(1, Ordering::Relaxed).to_le_bytes());
-    h.update(format!("{:?}", Instant::now()).as_bytes());
-    FleetKeyHex(hex::encode(h.finalize()))
-}
-
-/// Name of the key file in a SIL run directory.
-pub const FLEET_KEY_FILE: &str = "fleet.key";
-
-/// Writes the run's key to `path`, readable by its owner only.
-fn write_key_file(path: &std::path::Path, key: &FleetKeyHex) -> std::io::Result<()> {
-    use std::io::Write;
-    use std::os::unix::fs::OpenOptionsExt;
-    let mut f = std::fs::OpenOptions::new()
-        .write(true)
-        .create(true)
-        .truncate(true)
-        .mode(0o600)
-        .open(path)?;
-    writeln!(f, "{}", key.0)
-}
-
-/// The agents' arrival tolerance (their `goal_tolerance_m`), metres.
-pub const ARRIVAL_TOLERANCE_M: f32 = 0.5;
-
-/// What one agent process did.
-#[derive(Clone, Debug, Serialize)]
-pub struct AgentReport {
-    pub id: AgentId,
-    pub fate: Fate,
-    pub exit: Option<String>,
-    pub cpu_s: Option<f64>,
-    /// CPU seconds per simulated second it was alive.
-    pub cpu_per_sim_s: Option<f64>,
-    pub peak_rss_bytes: Option<u64>,
-    /// Its last telemetry document (message counters, peers alive).
-    pub telemetry: Option<serde_json::Value>,
-    /// Peers it logged as lost while the simulation ran (not those it saw
-    /// leave in the orderly shutdown at the end).
-    pub peers_lost: Vec<AgentId>,
-    /// Log lines that were errors or not JSON (a panic message would be one).
-    pub log_errors: Vec<String>,
-    /// Errors Zenoh logged about its transports (after a freeze, around a
-    /// peer's restart), of every process of this agent.
-    pub transport_errors: Vec<String>,
-    /// The robot-interface fault conditions it logged (ROS 2 robots).
-    pub robot_faults: Vec<String>,
-    /// Times it was restarted after a kill (a fault campaign's), and what
-    /// became of its earlier processes.
-    pub restarts: usize,
-    pub earlier: Vec<ProcessReport>,
-}
-
-/// An agent's process that a restart replaced.
-#[derive(Clone, Debug, Serialize)]
-pub struct ProcessReport {
-    pub fate: Fate,
-    pub exit: Option<String>,
-    pub cpu_s: Option<f64>,
-    pub peak_rss_bytes: Option<u64>,
-    /// Fleet time it ran from and until.
-    pub from_s: f64,
-    pub until_s: f64,
-    /// Its last telemetry document before it ended.
-    pub telemetry: Option<serde_json::Value>,
-    pub log: PathBuf,
-    pub log_errors: Vec<String>,
-}
-
-/// How the survivors noticed one fault.
-#[derive(Clone, Debug, Serialize)]
-pub struct Detection {
-    pub peer: AgentId,
-    /// `sigkill` or `sigstop`.
-    pub cause: &'static str,
-    pub fault_sim_s: f64,
-    /// Wall-clock delay from the signal to each observer's log line, seconds.
-    pub delays_s: Vec<(AgentId, f64)>,
-    /// Agents alive at the time that never logged it.
-    pub missed_by: Vec<AgentId>,
-    /// Observers that logged it but whose injected loss dropped the notice
-    /// (their strategy was not told, as in the fast world's lossy links).
-    pub untold: Vec<AgentId>,
-}
-
-/// One-way latency of agents' frames to the harness on loopback, from the
-/// senders' Zenoh timestamps.
-#[derive(Clone, Copy, Debug, Serialize)]
-pub struct Latency {
-    pub samples: usize,
-    pub median_us: f64,
-    pub p99_us: f64,
-    pub max_us: f64,
-}
-
-/// What a SIL run produced.
-#[derive(Clone, Debug, Serialize)]
-pub struct SilOutput {
-    #[serde(flatten)]
-    pub run: RunOutput,
-    pub agents_report: Vec<AgentReport>,
-    pub detections: Vec<Detection>,
-    pub latency: Option<Latency>,
-    /// Frames recorded, per family.
-    pub frames: FrameCounts,
-    /// Frames on the fleet's keys (`frames.total`) per wall-clock second of
-    /// the simulation loop: the load the fleet puts on its network.
-    pub frames_per_s: f64,
-    pub log_path: PathBuf,
-    /// The MCAP recording: the same frames and the fleet view's channels.
-    pub mcap_path: PathBuf,
-    /// Frames the fleet view refused (their tag, body or sender did not
-    /// verify).
-    pub view_refused_frames: u64,
-    pub speedup_asked: f64,
-    pub speedup_achieved: f64,
-    /// Agent processes that crashed (exited on their own or failed to stop).
-    pub crashes: usize,
-    /// The fault campaign's faults and recovery measures, if one ran.
-    pub campaign: Option<CampaignReport>,
-    /// The ROS 2 side, if the robots spoke ROS 2.
-    pub ros2: Option<Ros2Report>,
-}
-
-/// What the simulated Nav2 stacks did.
-#[derive(Clone, Debug, Serialize)]
-pub struct Ros2Report {
-    pub dialect: &'static str,
-    pub faults: Vec<nav2::Nav2Fault>,
-    pub robots: Vec<Nav2RobotReport>,
-}
-
-/// One robot's Nav2 and the faults it went through.
-#[derive(Clone, Debug, Serialize)]
-pub struct Nav2RobotReport {
-    pub id: AgentId,
-    #[serde(flatten)]
-    pub counters: nav2::Nav2Counters,
-    /// (fault, from, until) in fleet seconds.
-    pub injected: Vec<(nav2::Nav2FaultKind, f64, Option<f64>)>,
-    /// When a goal last succeeded, fleet seconds.
-    pub last_success_s: Option<f64>,
-}
-
-/// Robot `i`'s router port: past every agent's.
-pub fn router_port(base_port: u16, i: usize) -> u16 {
-    base_port + 1 + MAX_FLEET as u16 + i as u16
-}
-
-/// Frames the harness saw.
-#[derive(Clone, Copy, Debug, Default, Serialize)]
-pub struct FrameCounts {
-    pub peer_messages: u64,
-    pub decisions: u64,
-    pub goals: u64,
-    pub telemetry: u64,
-    pub harness: u64,
-    pub total: u64,
-}
-
-/// Why a SIL run could not be carried out.
-#[derive(Debug, thiserror::Error)]
-pub enum SilError {
-    #[error(transparent)]
-    Scenario(#[from] ScenarioError),
-    #[error("--speedup must be positive and finite, got {0}")]
-    Speedup(f64),
-    #[error("the SIL harness runs at most {MAX_FLEET} agents, asked for {0}")]
-    TooManyAgents(usize),
-    #[error("agent binary {path}: {problem}")]
-    AgentBinary { path: String, problem: String },
-    #[error("{what}: {source}")]
-    Io {
-        what: String,
-        #[source]
-        source: std::io::Error,
-    },
-    #[error("zenoh: {0}")]
-    Zenoh(String),
-    #[error("agent {agent} did not come up within {timeout:?} (see {log})")]
-    Startup {
-        agent: AgentId,
-        timeout: Duration,
-        log: String,
-    },
-    #[error("freeze of agent {0}: there is no such agent")]
-    FreezeAgent(AgentId),
-    #[error("the campaign's plan is for {plan} agents, the scenario has {scenario}")]
-    CampaignAgents { plan: usize, scenario: usize },
-    #[error("reading back the run log: {0}")]
-    Log(String),
-    #[error("fleet view: {0}")]
-    View(String),
-    #[error("fleet key: {0}")]
-    FleetKey(proto::KeyError),
-    #[error(
-        "the SIL has no monitor to announce a lost robot: its agents learn of one as robots do, when its liveliness token vanishes (ask for --loss-notices liveliness, in `hil-sim run` too to compare)"
-    )]
-    MonitorNotices,
-}
-
-fn io(what: impl Into<String>) -> impl FnOnce(std::io::Error) -> SilError {
-    let what = what.into();
-    move |source| SilError::Io { what, source }
-}
 
 /// A robot's latest goal: the node and where it is.
 type Goal = (NodeId, Point2<f32>);
