@@ -1,17 +1,20 @@
 #!/usr/bin/env bash
 # Cross-builds the onboard code (docs/onboard.md, "Onboard ARM build").
 #
-#   scripts/cross.sh TARGET [build|test]
+#   scripts/cross.sh TARGET [build|test|unit|models|setup]
 #
 # TARGET
 #   aarch64-unknown-linux-gnu      firmware-agent, profile `onboard` (64-bit ARM Linux)
 #   armv7-unknown-linux-gnueabihf  firmware-agent, profile `onboard` (32-bit ARM Linux)
 #   thumbv7em-none-eabihf          the `proto` crate (Cortex-M4F/M7: no_std, no alloc)
 # build (default)  builds, prints `file` and the size of the result.
-# test             (Linux targets) runs the proto and firmware_agent unit
-#                  tests and the int8 policy parity test under qemu-user,
-#                  then the onboard binary (build it first) on every model
-#                  file the fuzzer found, through the native test harness.
+# test             (Linux targets) `unit`, then `models`:
+# unit             the proto and firmware_agent unit tests and the int8
+#                  policy parity test, built for TARGET and run under qemu-user;
+# models           the onboard binary (build it first) on every model file
+#                  the fuzzer found, through the native test harness.
+# setup            only installs the Debian packages every mode needs (so
+#                  that two modes can then run side by side: apt is one at a time).
 #
 # Toolchain: the `cargo` on PATH (rustup's) when its sysroot has TARGET's
 # standard library (`rustup target add TARGET`); otherwise Debian's
@@ -28,13 +31,13 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 
 usage() {
-    sed -n '2,24p' "$0" | sed 's/^# \{0,1\}//' >&2
+    sed -n '2,27p' "$0" | sed 's/^# \{0,1\}//' >&2
     exit 2
 }
 [ $# -ge 1 ] && [ $# -le 2 ] || usage
 target=$1
 mode=${2:-build}
-case "$mode" in build | test) ;; *) usage ;; esac
+case "$mode" in build | test | unit | models | setup) ;; *) usage ;; esac
 
 case "$target" in
     aarch64-unknown-linux-gnu)
@@ -87,7 +90,11 @@ fi
 t0=$(date +%s)
 pkgs=()
 [ -z "$gnu" ] || pkgs+=("gcc-$gnu" "libc6-dev-$debarch-cross")
-if [ "$mode" = build ]; then pkgs+=(file); else pkgs+=(qemu-user-static); fi
+case "$mode" in
+    build) pkgs+=(file) ;;
+    setup) pkgs+=(file qemu-user-static) ;;
+    *) pkgs+=(qemu-user-static) ;;
+esac
 case "$toolchain" in
     rustup) cargo=(cargo) ;;
     debian)
@@ -102,6 +109,7 @@ case "$toolchain" in
 esac
 apt_install "${pkgs[@]}"
 echo "== toolchain: $toolchain ($("${cargo[@]}" --version)); packages ready in $(( $(date +%s) - t0 )) s"
+[ "$mode" != setup ] || exit 0
 
 native_target_dir="${CARGO_TARGET_DIR:-target}"
 export CARGO_TARGET_DIR="${CROSS_TARGET_DIR:-${CARGO_TARGET_DIR:-target}-cross}"
@@ -138,7 +146,7 @@ if [ "$target" = thumbv7em-none-eabihf ]; then
     exit 0
 fi
 
-if [ "$mode" = test ]; then
+if [ "$mode" = test ] || [ "$mode" = unit ]; then
     # One build for both packages, and dependencies unoptimised: the
     # native test profile optimises them (opt-level 2) because the SIL and
     # training tests run long, but here they only run unit tests and one
@@ -155,6 +163,9 @@ if [ "$mode" = test ]; then
         --config 'profile.dev.package.proptest.opt-level=2' \
         -p proto -p firmware_agent --lib --test onboard_parity
     echo "== $target tests (build and qemu run) in $(( $(date +%s) - t1 )) s"
+    [ "$mode" = test ] || exit 0
+fi
+if [ "$mode" = test ] || [ "$mode" = models ]; then
     # The onboard binary itself (panic = "abort") on each ONNX file that
     # once made tract panic: refused with a clear error, never an abort
     # (firmware_agent/tests/onboard_models.rs). The harness is native (the
