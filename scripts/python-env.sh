@@ -9,6 +9,10 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 env_dir="${MAGEC_PYTHON_ENV:-$HOME/.cache/magec-rs/python}"
+# One set-up at a time (test binaries run in parallel): the others wait.
+mkdir -p "$(dirname "$env_dir")"
+exec 9>"$env_dir.lock"
+flock 9
 req=tests/python/requirements.txt
 python="${PYTHON:-python3}"
 command -v "$python" >/dev/null || { echo "python-env.sh: $python not found (CPython 3.9 or later is needed)" >&2; exit 1; }

@@ -39,17 +39,25 @@ fn repo() -> PathBuf {
 }
 
 /// The test environment's python (installed on first use).
+/// The Python of the independent readers, its environment set up once per
+/// test binary: on a fresh machine that installs packages (seconds to a
+/// minute), which a test must not spend while a paced fleet runs.
 fn python() -> PathBuf {
-    let out = Command::new(repo().join("scripts/python-env.sh"))
-        .output()
-        .expect("run scripts/python-env.sh");
-    assert!(
-        out.status.success(),
-        "scripts/python-env.sh failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    PathBuf::from(stdout.lines().last().expect("the python path").trim())
+    static PYTHON: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
+    PYTHON
+        .get_or_init(|| {
+            let out = Command::new(repo().join("scripts/python-env.sh"))
+                .output()
+                .expect("run scripts/python-env.sh");
+            assert!(
+                out.status.success(),
+                "scripts/python-env.sh failed: {}",
+                String::from_utf8_lossy(&out.stderr)
+            );
+            let stdout = String::from_utf8_lossy(&out.stdout);
+            PathBuf::from(stdout.lines().last().expect("the python path").trim())
+        })
+        .clone()
 }
 
 fn read_mcap(path: &Path) -> Value {
@@ -328,6 +336,9 @@ impl Drop for Child {
 #[test]
 fn a_foxglove_client_sees_the_live_fleet_and_a_robot_lost() {
     let bin = binaries();
+    // Before the fleet starts: the watcher must connect within seconds of
+    // the run's start to see robot 0 go.
+    let python = python();
     let dir = scratch("monitor");
     let port = 32_000 + (std::process::id() % 8_000) as u16;
     let ws_port = port - 100;
@@ -369,7 +380,7 @@ fn a_foxglove_client_sees_the_live_fleet_and_a_robot_lost() {
             .arg("--record")
             .arg(dir.join("monitor.mcap")),
     );
-    let watched = Command::new(python())
+    let watched = Command::new(&python)
         .arg(repo().join("tests/python/watch_fleet.py"))
         .arg(format!("ws://127.0.0.1:{ws_port}"))
         .arg(NODES.to_string())
