@@ -5,6 +5,10 @@
 //! window of [`proto::ReplayWindow`]). A restarted agent numbers its frames
 //! from 1 again, so it needs a number that grows with every start for peers
 //! to tell "restarted" from "replayed": the envelope's `boot`.
+//!
+//! It owns that file and nothing else; it must not decide what a restart means
+//! (the agent does, from the count: after boot 1 it may be joining a patrol in
+//! progress).
 
 use std::io::Write;
 use std::path::Path;

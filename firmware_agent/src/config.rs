@@ -20,6 +20,10 @@
 //! Every field but `fleet`, `agent`, `fleet_size`, `fleet_key`, `map` and
 //! `strategy` has a default ([`AgentConfig`] documents each). Unknown fields are refused, so a
 //! misspelt option is an error rather than silently ignored.
+//!
+//! It owns the fields, their defaults and checks, and building the agent's
+//! parts; it must not parse flags (the binary lays them on top, `main.rs`) nor
+//! open the link or the robot (the binary does, after `setup`).
 
 use std::path::Path;
 use std::sync::Arc;

@@ -21,6 +21,10 @@
 //! their reference implementations (no digests, the monitor's notice),
 //! MAGEC as the onboard agent runs it (digests every
 //! [`DIGEST_PERIOD_S`], liveliness). Every report states the model used.
+//!
+//! It owns the description and the digests' chunking; it must not send or time
+//! anything: the agent and the fast world schedule digests and carry notices,
+//! and merging a digest is the belief's.
 
 use proto::{LastVisitVec, MAX_IDLENESS_NODES, NodeId};
 use serde::{Deserialize, Serialize};

@@ -17,6 +17,10 @@
 //! `delivery` probability; `delivery: 0` loses every peer message sent in
 //! the window. A restarted sender (a higher `boot`) starts a fresh link: its
 //! sequence numbers begin again at 1 and are drawn anew.
+//!
+//! It owns the models and each sender's link state; it must not drop a frame
+//! itself (the agent asks it about frames the gate passed, and drops) nor keep
+//! a random stream: every draw is a hash.
 
 use serde::{Deserialize, Serialize};
 

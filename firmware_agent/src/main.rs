@@ -8,6 +8,10 @@
 //! [`Agent`], publishes what the agent queued, and sleeps until the next
 //! frame (at most [`IDLE_WAKE`]). SIGTERM or Ctrl-C stops it cleanly: the
 //! liveliness token is withdrawn, so peers see it leave at once.
+//!
+//! It owns the command line, the logging and the loop; it must not read or act
+//! on a frame itself: the agent does, and the link and the robot interface only
+//! carry frames in and out.
 
 use std::path::PathBuf;
 use std::process::ExitCode;

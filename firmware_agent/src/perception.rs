@@ -3,6 +3,10 @@
 //! [`Location`] on the graph. The world, the SIL's sensing frames and the
 //! onboard agent implement the perception; strategies and the learned
 //! policy's observation only read it. Holds no state of its own.
+//!
+//! It must not cut to the radius or fold what is seen into a belief: each
+//! implementation cuts to its own radius, and the agent and the world merge
+//! what it reports.
 
 use nalgebra::Point2;
 use proto::{AgentId, NodeId};
@@ -22,6 +26,16 @@ pub enum Location {
 }
 
 impl Location {
+    /// At `from` when `to` is the same node, else on the edge `from → to`
+    /// at `position`.
+    pub fn between(from: NodeId, to: NodeId, position: Point2<f32>) -> Location {
+        if from == to {
+            Location::AtNode(from)
+        } else {
+            Location::OnEdge { from, to, position }
+        }
+    }
+
     /// Where on the plane: the node's position, or the point on the edge.
     pub fn position(&self, map: &Map) -> Point2<f32> {
         match *self {

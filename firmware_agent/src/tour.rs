@@ -8,6 +8,10 @@
 //! 0.01 % by a Held–Karp bound; `anchors.md` §1.2). Every agent computes the
 //! same tour from the same map and seed, so a fleet agrees on it without
 //! talking.
+//!
+//! It owns the walk and the distances along it; it must not place robots on it
+//! (the scenario's `tour` start mode does) nor drive them along it (strategies
+//! do: `cyclic`, and `ahpa` in its cell).
 
 use proto::NodeId;
 use rand::seq::SliceRandom;

@@ -8,6 +8,10 @@
 //!   has time-averaged idleness ≥ `ḡ/2`, every arrival at node `n` costs at
 //!   least its shortest edge `d_n`, and the team covers at most `r·v` metres
 //!   per second, so `AI ≥ (Σ_n √d_n)² / (2·N·r·v)`.
+//!
+//! It computes from the map and the walk alone: it must not run a patrol or
+//! read results (the experiment's report sets the bounds beside the measured
+//! figures).
 
 use std::collections::HashMap;
 

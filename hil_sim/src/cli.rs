@@ -1,6 +1,10 @@
 //! Command-line pieces shared by `hil-sim` and `model-export`: the flags
 //! that define a scenario, and the report of a run (readable summary,
 //! `--json` object, `--out DIR` files), so both tools speak alike.
+//!
+//! It owns the flags and the report's forms; it must not run anything: each
+//! tool's `main` runs the `Scenario` it builds, which checks its own values
+//! when it runs.
 
 use std::path::{Path, PathBuf};
 

@@ -3,6 +3,10 @@
 //! ships with the machine image (Debian's `fonts-dejavu-core`, which
 //! `.ci/run` makes sure of); without it no chart is drawn and the caller is
 //! told why.
+//!
+//! It only finds and registers the font, once per process, and must not draw:
+//! every chart calls `register` before its text (the experiment's plots, the
+//! snapshot, the learning curve).
 
 use std::sync::OnceLock;
 

@@ -16,6 +16,10 @@
 //!
 //! It counts what it published per target, so a test can check that every
 //! agent refused every attack frame it received ([`IntruderReport::expected`]).
+//!
+//! It never holds the fleet key, and it must not judge the agents: it only
+//! publishes and counts, and a test compares each agent's refusals with
+//! `IntruderReport::expected`.
 
 use std::collections::VecDeque;
 use std::sync::{Arc, Mutex};
@@ -135,55 +139,25 @@ pub fn run(cfg: &IntruderConfig) -> Result<IntruderReport, IntruderError> {
     rng.fill(&mut own_secret);
     let forger = FleetKey::new(&own_secret).map_err(|e| IntruderError::Config(e.to_string()))?;
     let heard = Arc::new(Mutex::new(Heard::default()));
-    let h = heard.clone();
-    let mine = forger.clone();
+    let (h, mine) = (heard.clone(), forger.clone());
     let _sub = session
         .declare_subscriber(Wildcard::All.to_key_string(cfg.fleet).as_str())
-        .callback(move |sample| {
-            let key = sample.key_expr().as_str().to_string();
-            let bytes = sample.payload().to_bytes().to_vec();
-            // Zenoh hands a session its own publications too: skip the
-            // intruder's forgeries (its far-ahead clock would end the attack).
-            if let Some(split) = bytes.len().checked_sub(TAG_LEN)
-                && mine.verify(&bytes[..split], &bytes[split..])
-            {
-                return;
-            }
-            let Ok(mut h) = h.lock() else { return };
-            match Key::parse(&key) {
-                Some(Key::Clock { .. }) => {
-                    if let Some(Message {
-                        body: Body::Clock { time_s },
-                        ..
-                    }) = peek(&bytes)
-                    {
-                        h.clock_s = Some(h.clock_s.map_or(time_s, |t: f64| t.max(time_s)));
-                    }
-                }
-                // Only reliably sent topics: a best-effort state message the
-                // network dropped would, replayed, be its first delivery —
-                // accepted, rightly, as a late genuine frame.
-                Some(Key::Agent { topic, .. })
-                    if topic != AgentTopic::State && peek(&bytes).is_some() =>
-                {
-                    h.captured += 1;
-                    if h.pool.len() == CAPTURE_POOL {
-                        h.pool.pop_front();
-                    }
-                    h.pool.push_back((key, bytes));
-                }
-                _ => {}
-            }
-        })
+        .callback(move |sample| overhear(&h, &mine, &sample))
         .wait()
         .map_err(zerr)?;
 
-    let mut report = IntruderReport {
-        on_agent_keys: vec![0; cfg.agents],
-        on_robot_keys: vec![0; cfg.agents],
-        ..IntruderReport::default()
+    let mut attacker = Attacker {
+        cfg,
+        session: &session,
+        forger,
+        rng,
+        buf: vec![0u8; MAX_ENCODED_LEN],
+        report: IntruderReport {
+            on_agent_keys: vec![0; cfg.agents],
+            on_robot_keys: vec![0; cfg.agents],
+            ..IntruderReport::default()
+        },
     };
-    let mut buf = vec![0u8; MAX_ENCODED_LEN];
     let mut next_round = cfg.from_s;
     let mut last_tick = (f64::NEG_INFINITY, Instant::now());
     loop {
@@ -193,7 +167,7 @@ pub fn run(cfg: &IntruderConfig) -> Result<IntruderReport, IntruderError> {
                 .map_err(|_| IntruderError::Config("poisoned".into()))?;
             (h.clock_s, h.captured, h.pool.clone())
         };
-        report.captured = captured;
+        attacker.report.captured = captured;
         match now {
             Some(t) if t > last_tick.0 => last_tick = (t, Instant::now()),
             _ if last_tick.1.elapsed() > cfg.silence_timeout => {
@@ -213,33 +187,117 @@ pub fn run(cfg: &IntruderConfig) -> Result<IntruderReport, IntruderError> {
             continue;
         }
         next_round = now + cfg.period_s;
-        report.rounds += 1;
-        let victim = (report.rounds as usize) % cfg.agents;
-        let put = |key: Key, bytes: &[u8], report: &mut IntruderReport| {
-            match key {
-                Key::Agent { id, .. } => report.on_agent_keys[usize::from(id)] += 1,
-                Key::Robot { id, .. } => report.on_robot_keys[usize::from(id)] += 1,
-                Key::Clock { .. } => report.on_clock += 1,
-                _ => {}
-            }
-            let _ = session
-                .put(key.to_key_string().as_str(), bytes.to_vec())
-                .wait();
-        };
+        attacker.round(now, &pool);
+    }
+    let report = attacker.report;
+    let _ = session.close().wait();
+    Ok(report)
+}
 
-        // Forged: everything "just visited", in the victim's name.
+/// What the intruder does with a frame it overhears on the fleet's keys:
+/// the clock's time, and a pool of reliably sent agent frames to replay.
+fn overhear(heard: &Mutex<Heard>, mine: &FleetKey, sample: &zenoh::sample::Sample) {
+    let key = sample.key_expr().as_str().to_string();
+    let bytes = sample.payload().to_bytes().to_vec();
+    // Zenoh hands a session its own publications too: skip the
+    // intruder's forgeries (its far-ahead clock would end the attack).
+    if let Some(split) = bytes.len().checked_sub(TAG_LEN)
+        && mine.verify(&bytes[..split], &bytes[split..])
+    {
+        return;
+    }
+    let Ok(mut h) = heard.lock() else { return };
+    match Key::parse(&key) {
+        Some(Key::Clock { .. }) => {
+            if let Some(Message {
+                body: Body::Clock { time_s },
+                ..
+            }) = peek(&bytes)
+            {
+                h.clock_s = Some(h.clock_s.map_or(time_s, |t: f64| t.max(time_s)));
+            }
+        }
+        // Only reliably sent topics: a best-effort state message the
+        // network dropped would, replayed, be its first delivery —
+        // accepted, rightly, as a late genuine frame.
+        Some(Key::Agent { topic, .. }) if topic != AgentTopic::State && peek(&bytes).is_some() => {
+            h.captured += 1;
+            if h.pool.len() == CAPTURE_POOL {
+                h.pool.pop_front();
+            }
+            h.pool.push_back((key, bytes));
+        }
+        _ => {}
+    }
+}
+
+/// The attack's state: its session, its own key, its random stream and
+/// what it has sent so far.
+struct Attacker<'a> {
+    cfg: &'a IntruderConfig,
+    session: &'a zenoh::Session,
+    forger: FleetKey,
+    rng: ChaCha8Rng,
+    buf: Vec<u8>,
+    report: IntruderReport,
+}
+
+impl Attacker<'_> {
+    /// One round at fleet time `now`: forgeries in a victim's name, replays
+    /// of captured frames, and malformed bytes.
+    fn round(&mut self, now: f64, pool: &VecDeque<(String, Vec<u8>)>) {
+        self.report.rounds += 1;
+        let victim = (self.report.rounds as usize) % self.cfg.agents;
+        for (key, msg) in self.forgeries(victim as AgentId, now) {
+            let Ok(frame) = proto::encode(&msg, &self.forger, &mut self.buf) else {
+                continue;
+            };
+            let frame = frame.to_vec();
+            self.put(key, &frame);
+            self.report.forged += 1;
+        }
+        // Replays of genuine frames, as captured.
+        for _ in 0..pool.len().min(self.cfg.agents) {
+            let (key, bytes) = &pool[self.rng.random_range(0..pool.len())];
+            if let Some(key) = Key::parse(key) {
+                self.put(key, bytes);
+                self.report.replayed += 1;
+            }
+        }
+        // Malformed bytes on every kind of key an agent listens to.
+        let fleet = self.cfg.fleet;
+        for i in 0..self.cfg.flood {
+            let len = self.rng.random_range(0..=120usize);
+            let bytes: Vec<u8> = (0..len).map(|_| self.rng.random()).collect();
+            let id = self.rng.random_range(0..self.cfg.agents) as AgentId;
+            let key = match i % 3 {
+                0 => Key::agent(fleet, id, AgentTopic::Visit),
+                1 => Key::Robot {
+                    fleet,
+                    id,
+                    topic: RobotTopic::Sense,
+                },
+                _ => Key::Clock { fleet },
+            };
+            self.put(key, &bytes);
+            self.report.malformed += 1;
+        }
+    }
+
+    /// Forged frames, in `victim`'s name: everything "just visited" (a
+    /// digest and visits), a clock far ahead, and a pose.
+    fn forgeries(&self, victim: AgentId, now: f64) -> Vec<(Key, Message)> {
+        let (fleet, nodes, round) = (self.cfg.fleet, self.cfg.nodes, self.report.rounds);
         let envelope = Envelope {
-            fleet: cfg.fleet,
-            sender: victim as AgentId,
+            fleet,
+            sender: victim,
             boot: u32::MAX,
-            seq: report.rounds as u32,
+            seq: round as u32,
             time_s: now,
         };
-        let all_now: LastVisitVec = (0..cfg.nodes.min(MAX_IDLENESS_NODES))
-            .map(|_| now)
-            .collect();
+        let all_now: LastVisitVec = (0..nodes.min(MAX_IDLENESS_NODES)).map(|_| now).collect();
         let mut forged = vec![(
-            Key::agent(cfg.fleet, victim as AgentId, AgentTopic::Belief),
+            Key::agent(fleet, victim, AgentTopic::Belief),
             Message {
                 envelope,
                 body: Body::BeliefDigest {
@@ -249,9 +307,9 @@ pub fn run(cfg: &IntruderConfig) -> Result<IntruderReport, IntruderError> {
             },
         )];
         for k in 0..4 {
-            let node = ((report.rounds as usize * 4 + k) % cfg.nodes) as NodeId;
+            let node = ((round as usize * 4 + k) % nodes) as NodeId;
             forged.push((
-                Key::agent(cfg.fleet, victim as AgentId, AgentTopic::Visit),
+                Key::agent(fleet, victim, AgentTopic::Visit),
                 Message {
                     envelope,
                     body: Body::Visit { node, time_s: now },
@@ -259,7 +317,7 @@ pub fn run(cfg: &IntruderConfig) -> Result<IntruderReport, IntruderError> {
             ));
         }
         forged.push((
-            Key::Clock { fleet: cfg.fleet },
+            Key::Clock { fleet },
             Message {
                 envelope: Envelope {
                     sender: MONITOR_ID,
@@ -272,8 +330,8 @@ pub fn run(cfg: &IntruderConfig) -> Result<IntruderReport, IntruderError> {
         ));
         forged.push((
             Key::Robot {
-                fleet: cfg.fleet,
-                id: victim as AgentId,
+                fleet,
+                id: victim,
                 topic: RobotTopic::Pose,
             },
             Message {
@@ -285,40 +343,21 @@ pub fn run(cfg: &IntruderConfig) -> Result<IntruderReport, IntruderError> {
                 },
             },
         ));
-        for (key, msg) in forged {
-            if let Ok(frame) = proto::encode(&msg, &forger, &mut buf) {
-                put(key, frame, &mut report);
-                report.forged += 1;
-            }
-        }
-
-        // Replays of genuine frames, as captured.
-        for _ in 0..pool.len().min(cfg.agents) {
-            let (key, bytes) = &pool[rng.random_range(0..pool.len())];
-            if let Some(key) = Key::parse(key) {
-                put(key, bytes, &mut report);
-                report.replayed += 1;
-            }
-        }
-
-        // Malformed bytes on every kind of key an agent listens to.
-        for i in 0..cfg.flood {
-            let len = rng.random_range(0..=120usize);
-            let bytes: Vec<u8> = (0..len).map(|_| rng.random()).collect();
-            let id = rng.random_range(0..cfg.agents) as AgentId;
-            let key = match i % 3 {
-                0 => Key::agent(cfg.fleet, id, AgentTopic::Visit),
-                1 => Key::Robot {
-                    fleet: cfg.fleet,
-                    id,
-                    topic: RobotTopic::Sense,
-                },
-                _ => Key::Clock { fleet: cfg.fleet },
-            };
-            put(key, &bytes, &mut report);
-            report.malformed += 1;
-        }
+        forged
     }
-    let _ = session.close().wait();
-    Ok(report)
+
+    /// Publishes `bytes` on `key`, counted by the key's kind.
+    fn put(&mut self, key: Key, bytes: &[u8]) {
+        let r = &mut self.report;
+        match key {
+            Key::Agent { id, .. } => r.on_agent_keys[usize::from(id)] += 1,
+            Key::Robot { id, .. } => r.on_robot_keys[usize::from(id)] += 1,
+            Key::Clock { .. } => r.on_clock += 1,
+            _ => {}
+        }
+        let _ = self
+            .session
+            .put(key.to_key_string().as_str(), bytes.to_vec())
+            .wait();
+    }
 }

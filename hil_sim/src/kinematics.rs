@@ -10,6 +10,10 @@
 //!
 //! Units are SI throughout: metres, seconds, radians. Headings are measured
 //! anticlockwise from the +x axis and kept in (-π, π].
+//!
+//! It moves one body towards a point; it must not know the graph, nodes or
+//! visits (the SIL's robots give it their goals and count the visits) and owns
+//! no random stream (the caller passes its own).
 
 use std::f32::consts::PI;
 

@@ -2,6 +2,8 @@
 //!
 //! - [`world`]: the exact event-driven ground truth;
 //! - [`faults`]: message loss and attrition models;
+//! - [`intruder`]: an attacker on the fleet's keys (forgeries, replays,
+//!   malformed frames) for the security tests;
 //! - [`metrics`]: idleness metrics (both flavours) and time series;
 //! - [`scenario`]: a run's parameters, robot placement, and running it;
 //! - [`kinematics`]: the unicycle robot model of the SIL harness;
@@ -15,7 +17,8 @@
 //! - [`font`]: the font charts are drawn with;
 //! - [`view`]: watching a fleet: the live Foxglove view, MCAP recordings and
 //!   snapshots;
-//! - [`cli`]: the scenario flags and run reports both command lines share.
+//! - [`cli`]: the scenario flags and run reports both command lines share
+//!   (the library's other modules never import it).
 
 pub mod bounds;
 pub mod cli;

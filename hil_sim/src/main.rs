@@ -1,4 +1,8 @@
 //! `hil-sim`: run patrol scenarios in the simulated world, list the maps.
+//!
+//! It turns flags into the library's configurations and prints what comes back;
+//! it must hold no simulation logic (the scenario, SIL, experiments and view
+//! are the library's, which the tests use too).
 
 use std::process::ExitCode;
 
@@ -108,6 +112,16 @@ struct SilArgs {
     /// With --faults campaign: print the campaign's plan (JSON with --json) and exit without running.
     #[arg(long)]
     plan_only: bool,
+    #[command(flatten)]
+    ros: RosArgs,
+    /// Serve the fleet view live to Foxglove on HOST:PORT while the run goes (the same channels as run.mcap); without a value, 127.0.0.1:8765.
+    #[arg(long, value_name = "HOST:PORT", num_args = 0..=1, default_missing_value = hil_sim::view::sinks::DEFAULT_MONITOR_ADDRESS)]
+    monitor: Option<String>,
+}
+
+/// `hil-sim sil`'s ROS 2 options.
+#[derive(clap::Args)]
+struct RosArgs {
     /// The robots' interface: `magec` (this project's robot keys) or `ros2` (each robot a ROS 2 robot with Nav2 behind its own Zenoh router on loopback, driven through navigate_to_pose and TF; docs/ros2.md).
     #[arg(long, value_enum, default_value_t = RobotInterface::Magec)]
     robot_interface: RobotInterface,
@@ -123,9 +137,6 @@ struct SilArgs {
     /// With --robot-interface ros2: a fault of the simulated Nav2, KIND@FROM:FOR[:ROBOT] in simulated seconds (repeatable); KIND is reject, abort, slow-result, no-attachment, wrong-hash or router-down; without ROBOT, every robot.
     #[arg(long, value_name = "FAULT")]
     nav2_fault: Vec<sil::nav2::Nav2Fault>,
-    /// Serve the fleet view live to Foxglove on HOST:PORT while the run goes (the same channels as run.mcap); without a value, 127.0.0.1:8765.
-    #[arg(long, value_name = "HOST:PORT", num_args = 0..=1, default_missing_value = hil_sim::view::sinks::DEFAULT_MONITOR_ADDRESS)]
-    monitor: Option<String>,
 }
 
 #[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -318,57 +329,14 @@ fn sil(a: SilArgs) -> Result<(), String> {
                 .into(),
         );
     }
-    if let Some(g) = a.ros_result_grace_s
+    if let Some(g) = a.ros.ros_result_grace_s
         && !(g.is_finite() && g > 0.0)
     {
         return Err(format!(
             "--ros-result-grace-s {g}: must be positive and finite (seconds)"
         ));
     }
-    match a.robot_interface {
-        RobotInterface::Ros2 => {
-            if let Some(f) = a
-                .nav2_fault
-                .iter()
-                .find(|f| f.robot.is_some_and(|r| usize::from(r) >= scenario.agents))
-            {
-                return Err(format!(
-                    "--nav2-fault {}@{}:{}:{}: no robot {} in a fleet of {}",
-                    f.kind.name(),
-                    f.from_s,
-                    f.for_s,
-                    f.robot.unwrap_or_default(),
-                    f.robot.unwrap_or_default(),
-                    scenario.agents
-                ));
-            }
-            cfg.ros2 = Some(sil::nav2::Ros2Plan {
-                dialect: match a.ros_dialect.unwrap_or(RosDialect::RmwZenoh) {
-                    RosDialect::RmwZenoh => firmware_agent::robot::ros2::wire::Dialect::RmwZenoh,
-                    RosDialect::Ros2dds => firmware_agent::robot::ros2::wire::Dialect::Ros2dds,
-                },
-                faults: a.nav2_fault,
-                sensing: match a.ros_sensing.unwrap_or(RosSensing::Onboard) {
-                    RosSensing::Onboard => Sensing::Onboard,
-                    RosSensing::Frames => Sensing::Frames,
-                },
-                result_grace_s: a.ros_result_grace_s,
-            })
-        }
-        RobotInterface::Magec if !a.nav2_fault.is_empty() => {
-            return Err("--nav2-fault needs --robot-interface ros2".into());
-        }
-        RobotInterface::Magec if a.ros_dialect.is_some() => {
-            return Err("--ros-dialect needs --robot-interface ros2".into());
-        }
-        RobotInterface::Magec if a.ros_sensing.is_some() => {
-            return Err("--ros-sensing needs --robot-interface ros2".into());
-        }
-        RobotInterface::Magec if a.ros_result_grace_s.is_some() => {
-            return Err("--ros-result-grace-s needs --robot-interface ros2".into());
-        }
-        RobotInterface::Magec => {}
-    }
+    cfg.ros2 = ros2_plan(&a.ros, scenario.agents)?;
     if a.faults == Faults::Campaign {
         cfg.campaign = Some(CampaignPlan::generate(
             scenario.seed,
@@ -422,6 +390,56 @@ fn sil(a: SilArgs) -> Result<(), String> {
         }
     }
     Ok(())
+}
+
+/// The ROS 2 robots' plan of `--robot-interface ros2` (with its Nav2
+/// faults, dialect, sensing and result grace), or `None` for this
+/// project's robots; ROS options without it are refused.
+fn ros2_plan(a: &RosArgs, agents: usize) -> Result<Option<sil::nav2::Ros2Plan>, String> {
+    match a.robot_interface {
+        RobotInterface::Ros2 => {
+            if let Some(f) = a
+                .nav2_fault
+                .iter()
+                .find(|f| f.robot.is_some_and(|r| usize::from(r) >= agents))
+            {
+                return Err(format!(
+                    "--nav2-fault {}@{}:{}:{}: no robot {} in a fleet of {}",
+                    f.kind.name(),
+                    f.from_s,
+                    f.for_s,
+                    f.robot.unwrap_or_default(),
+                    f.robot.unwrap_or_default(),
+                    agents
+                ));
+            }
+            Ok(Some(sil::nav2::Ros2Plan {
+                dialect: match a.ros_dialect.unwrap_or(RosDialect::RmwZenoh) {
+                    RosDialect::RmwZenoh => firmware_agent::robot::ros2::wire::Dialect::RmwZenoh,
+                    RosDialect::Ros2dds => firmware_agent::robot::ros2::wire::Dialect::Ros2dds,
+                },
+                faults: a.nav2_fault.clone(),
+                sensing: match a.ros_sensing.unwrap_or(RosSensing::Onboard) {
+                    RosSensing::Onboard => Sensing::Onboard,
+                    RosSensing::Frames => Sensing::Frames,
+                },
+                result_grace_s: a.ros_result_grace_s,
+            }))
+        }
+        RobotInterface::Magec if !a.nav2_fault.is_empty() => {
+            Err("--nav2-fault needs --robot-interface ros2".into())
+        }
+        RobotInterface::Magec if a.ros_dialect.is_some() => {
+            Err("--ros-dialect needs --robot-interface ros2".into())
+        }
+        RobotInterface::Magec if a.ros_sensing.is_some() => {
+            Err("--ros-sensing needs --robot-interface ros2".into())
+        }
+        RobotInterface::Magec if a.ros_result_grace_s.is_some() => {
+            Err("--ros-result-grace-s needs --robot-interface ros2".into())
+        }
+        RobotInterface::Magec => Ok(None),
+    }
 }
 
 fn print_sil(out: &SilOutput) {

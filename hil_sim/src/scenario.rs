@@ -1,5 +1,9 @@
 //! A patrol scenario: which map, how many robots, which strategy, which
 //! faults; and running it in the event-driven world.
+//!
+//! It owns the scenario's fields, their checks and the robots' start places; it
+//! must not parse flags (`cli` does) nor model the world (`world` moves robots,
+//! carries messages, counts visits).
 
 use std::sync::Arc;
 use std::time::Instant;

@@ -1,6 +1,9 @@
 //! The `hil-sim` binary's commands for watching fleets (`monitor`,
 //! `snapshot`) and the flags they share; part of the binary (main.rs), not
 //! of the library.
+//!
+//! It must hold no viewing logic: it turns flags into a `MonitorConfig` or a
+//! snapshot call and prints the result; the work is the library's `view`.
 
 use std::path::PathBuf;
 use std::time::Duration;

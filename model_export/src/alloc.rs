@@ -6,6 +6,10 @@
 //! 22 s of system time against 21 s of user time, and matrix products at a
 //! third of their speed. Raising the thresholds keeps those blocks in the
 //! heap, reused without faults (system time 0.7 s).
+//!
+//! It only sets the allocator's parameters and must not be called from library
+//! code: only `model-export`'s `main` calls it, at start-up, so tests and
+//! `hil-sim` keep glibc's defaults.
 
 /// Tunes the process's allocator for training (see the module
 /// documentation); a no-op where the C library is not glibc. Call it at

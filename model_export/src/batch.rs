@@ -1,6 +1,10 @@
 //! A batch of observations for the actor: several graphs laid side by side as
 //! one disconnected graph (rows and edges concatenated, indices shifted), the
 //! way graph networks batch. Host-side data; the model turns it into tensors.
+//!
+//! It must not build observations (`firmware_agent::observation` does) nor
+//! check their indices: `model::validate_batch` checks a batch before the
+//! networks run it.
 
 use firmware_agent::map::MAX_DEGREE;
 use firmware_agent::observation::{EDGE_FEATURES, NODE_FEATURES, Observation};

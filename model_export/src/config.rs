@@ -2,6 +2,10 @@
 //!
 //! Every field has a default (the `lean` preset's training); unknown fields
 //! are errors, so a misspelt key cannot silently fall back to a default.
+//!
+//! It only reads and checks: it must not create environments, graphs or the
+//! learner (`train` does, from the checked fields; the `[env]` section only
+//! becomes an `EnvConfig` here).
 
 use serde::{Deserialize, Serialize};
 

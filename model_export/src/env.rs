@@ -22,6 +22,10 @@
 //! reference overwrote every belief with the truth after each step; not here.
 //! Peers appear in the observation where the agent sees them (exact), or
 //! where their last intent puts them (dead reckoning at the fleet speed).
+//!
+//! It owns the rewards, the open transitions and the critic's state; it must
+//! not choose actions or learn (the rollout's policy chooses, `mappo` learns),
+//! nor move a robot: the world does.
 
 use firmware_agent::inform::InformationModel;
 use firmware_agent::map::{MAX_DEGREE, Map};

@@ -5,10 +5,12 @@
 //! - [`config`]: the training configuration (TOML);
 //! - [`export`]: the actor as ONNX (f32 and int8) for the onboard runtime;
 //! - [`env`]: the multi-agent training environment over the event-driven world;
+//! - [`error`]: why training or validation stopped early;
 //! - [`model`]: the actor (graph network) and the critic;
 //! - [`mappo`]: advantages with variable time steps, and the PPO update;
 //! - [`plot`]: the learning curve as a PNG;
-//! - [`rollout`]: running episodes with a policy, several in lock-step;
+//! - [`rollout`]: running episodes with a policy (the learner's, or a
+//!   uniformly random one), several in lock-step;
 //! - [`train`]: the training loop (learning curve, validation, resumable
 //!   checkpoints);
 //! - [`validation`]: the fixed synthetic episodes checkpoints are chosen by.
@@ -17,6 +19,7 @@ pub mod alloc;
 pub mod batch;
 pub mod config;
 pub mod env;
+pub mod error;
 pub mod export;
 pub mod mappo;
 pub mod model;

@@ -1,5 +1,9 @@
 //! `model-export`: train MAGEC's policy, and evaluate a checkpoint on any
 //! `hil-sim` scenario.
+//!
+//! It must compute nothing a test would need to check: training, export,
+//! recording and evaluation are the library's (`train`, `export`, `rollout`);
+//! `main` composes them, writes files, prints.
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -14,7 +18,8 @@ use model_export::export::{self, record};
 use model_export::mappo::Learner;
 use model_export::plot;
 use model_export::rollout;
-use model_export::train::{LearnerPolicy, Start, train};
+use model_export::rollout::LearnerPolicy;
+use model_export::train::{Start, train};
 
 #[derive(Parser)]
 #[command(

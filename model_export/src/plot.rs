@@ -5,6 +5,9 @@
 //!
 //! Text is drawn with the font `hil_sim::font` registers; without it the
 //! plot is not drawn and the caller is told why.
+//!
+//! It draws only: it must not read the progress file (`train::read_progress`
+//! does) nor compute a figure (the rows arrive computed).
 
 use std::path::Path;
 

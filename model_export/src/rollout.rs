@@ -1,6 +1,9 @@
 //! Running episodes with a policy: several environments in lock-step, so
 //! that the decisions pending across them go through the network as one
 //! batch. Used to collect training data and to evaluate greedily.
+//!
+//! It collects and must not learn: it runs a frozen `Snapshot` or any `Policy`,
+//! and the trajectories go to `Learner::update` (`train` calls it).
 
 use std::time::Instant;
 
@@ -9,10 +12,12 @@ use firmware_agent::map::Map;
 use firmware_agent::strategy::StrategyKind;
 use hil_sim::scenario::{RunOutput, Scenario, ScenarioError};
 use hil_sim::world::{Start, WorldConfig, WorldSummary};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
 
 use crate::batch::ObsBatch;
 use crate::env::{Closed, EnvConfig, EnvError, PatrolEnv, Step};
-use crate::mappo::Transition;
+use crate::mappo::{Learner, Snapshot, Transition};
 
 /// What decides: the actor (and, for training, the critic's value).
 pub trait Policy {
@@ -20,6 +25,54 @@ pub trait Policy {
     fn act(&mut self, batch: &ObsBatch, greedy: bool) -> Vec<(usize, f32)>;
     /// The critic's value of each state (0 if there is no critic).
     fn values(&mut self, states: &[Vec<f32>]) -> Vec<f32>;
+}
+
+/// A frozen policy acting in episodes, sampling with a seeded stream.
+pub struct LearnerPolicy {
+    pub snapshot: Snapshot,
+    pub rng: ChaCha8Rng,
+}
+
+impl LearnerPolicy {
+    /// `learner`'s networks as they are now; `seed` drives the sampling.
+    pub fn new(learner: &Learner, seed: u64) -> LearnerPolicy {
+        LearnerPolicy {
+            snapshot: learner.snapshot(),
+            rng: ChaCha8Rng::seed_from_u64(seed),
+        }
+    }
+}
+
+impl Policy for LearnerPolicy {
+    fn act(&mut self, batch: &ObsBatch, greedy: bool) -> Vec<(usize, f32)> {
+        self.snapshot.act(batch, &mut self.rng, greedy)
+    }
+    fn values(&mut self, states: &[Vec<f32>]) -> Vec<f32> {
+        self.snapshot.values(states)
+    }
+}
+
+/// A uniformly random choice among the valid actions (the baseline every
+/// trained policy must beat).
+pub struct RandomPolicy(pub ChaCha8Rng);
+
+impl Policy for RandomPolicy {
+    fn act(&mut self, batch: &ObsBatch, _greedy: bool) -> Vec<(usize, f32)> {
+        let k = firmware_agent::map::MAX_DEGREE;
+        (0..batch.graphs)
+            .map(|g| {
+                let valid = batch.action_mask[g * k..(g + 1) * k]
+                    .iter()
+                    .filter(|&&m| m)
+                    .count()
+                    .max(1);
+                (self.0.random_range(0..valid), -(valid as f32).ln())
+            })
+            .collect()
+    }
+    fn values(&mut self, states: &[Vec<f32>]) -> Vec<f32> {
+        vec![0.0; states.len()]
+    }
 }
 
 /// One episode to run.

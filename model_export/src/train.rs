@@ -27,7 +27,7 @@
 
 use std::io::Write;
 use std::ops::ControlFlow;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::time::Instant;
 
 use firmware_agent::map::{self, Map};
@@ -35,35 +35,12 @@ use hil_sim::world::derive_seed;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use crate::batch::ObsBatch;
 use crate::config::TrainConfig;
 use crate::env::{EnvConfig, STATE_DIM};
-use crate::mappo::{Learner, Snapshot};
-use crate::rollout::{self, Episode, Policy};
+use crate::error::TrainError;
+use crate::mappo::Learner;
+use crate::rollout::{self, Episode, LearnerPolicy, Policy};
 use crate::validation::ValidationSet;
-
-/// Why training stopped early.
-#[derive(Debug, thiserror::Error)]
-pub enum TrainError {
-    #[error("{path}: {source}")]
-    Io {
-        path: PathBuf,
-        #[source]
-        source: std::io::Error,
-    },
-    #[error("training graph: {0}")]
-    Graph(String),
-    #[error("{dir}: {problem}")]
-    Resume { dir: PathBuf, problem: String },
-    #[error(transparent)]
-    Env(#[from] crate::env::EnvError),
-    #[error(transparent)]
-    Eval(#[from] crate::rollout::EvalError),
-    #[error(transparent)]
-    Learner(#[from] crate::mappo::LearnerError),
-    #[error(transparent)]
-    Checkpoint(#[from] crate::model::CheckpointError),
-}
 
 /// One row of the learning curve.
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
@@ -106,54 +83,6 @@ impl UpdateRow {
             self.decisions_per_s,
             self.validation
         )
-    }
-}
-
-/// A frozen policy acting in episodes, sampling with a seeded stream.
-pub struct LearnerPolicy {
-    pub snapshot: Snapshot,
-    pub rng: ChaCha8Rng,
-}
-
-impl LearnerPolicy {
-    /// `learner`'s networks as they are now; `seed` drives the sampling.
-    pub fn new(learner: &Learner, seed: u64) -> LearnerPolicy {
-        LearnerPolicy {
-            snapshot: learner.snapshot(),
-            rng: ChaCha8Rng::seed_from_u64(seed),
-        }
-    }
-}
-
-impl Policy for LearnerPolicy {
-    fn act(&mut self, batch: &ObsBatch, greedy: bool) -> Vec<(usize, f32)> {
-        self.snapshot.act(batch, &mut self.rng, greedy)
-    }
-    fn values(&mut self, states: &[Vec<f32>]) -> Vec<f32> {
-        self.snapshot.values(states)
-    }
-}
-
-/// A uniformly random choice among the valid actions (the baseline every
-/// trained policy must beat).
-pub struct RandomPolicy(pub ChaCha8Rng);
-
-impl Policy for RandomPolicy {
-    fn act(&mut self, batch: &ObsBatch, _greedy: bool) -> Vec<(usize, f32)> {
-        let k = firmware_agent::map::MAX_DEGREE;
-        (0..batch.graphs)
-            .map(|g| {
-                let valid = batch.action_mask[g * k..(g + 1) * k]
-                    .iter()
-                    .filter(|&&m| m)
-                    .count()
-                    .max(1);
-                (self.0.random_range(0..valid), -(valid as f32).ln())
-            })
-            .collect()
-    }
-    fn values(&mut self, states: &[Vec<f32>]) -> Vec<f32> {
-        vec![0.0; states.len()]
     }
 }
 

@@ -19,9 +19,9 @@ use hil_sim::world::{Start, WorldConfig, derive_seed};
 
 use crate::config::TrainConfig;
 use crate::env::EnvConfig;
+use crate::error::TrainError;
 use crate::mappo::Snapshot;
-use crate::rollout::{self, Episode};
-use crate::train::{LearnerPolicy, TrainError};
+use crate::rollout::{self, Episode, LearnerPolicy};
 
 /// The seed stream of validation graphs and episodes: above every stream
 /// training uses (`train::MAX_TRAINING_EPISODES`).

@@ -9,10 +9,8 @@ use std::path::{Path, PathBuf};
 
 use model_export::config::TrainConfig;
 use model_export::mappo::{Learner, explained_variance, gae};
-use model_export::rollout::{self, Episode};
-use model_export::train::{
-    LearnerPolicy, RandomPolicy, Start, evaluate_on_cumberland, train, training_graph_with_seed,
-};
+use model_export::rollout::{self, Episode, LearnerPolicy, RandomPolicy};
+use model_export::train::{Start, evaluate_on_cumberland, train, training_graph_with_seed};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 

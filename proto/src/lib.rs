@@ -8,6 +8,14 @@
 //! authenticated under the fleet's key ([`FleetKey`]; see [`auth`]).
 //!
 //! Units are SI everywhere: times and idleness in seconds, costs in metres.
+//!
+//! - [`auth`]: the fleet key, frame tags and replay windows;
+//! - `codec`: postcard encoding into fixed buffers, with the tag;
+//! - [`keys`]: the Zenoh key expressions of the fleet;
+//! - `message`: the message types.
+//!
+//! It must not depend on `std` or an allocator, nor on any other crate of
+//! the workspace: everything else depends on it.
 #![no_std]
 
 pub mod auth;

@@ -5,6 +5,10 @@
 //! but carry SI values instead of its 0.1 s int16 units, so nothing is clamped
 //! or rounded on the way. Every type has a fixed maximum encoded size
 //! (postcard's `MaxSize`), which is what lets a peer use a fixed buffer.
+//!
+//! It owns the types and their own checks (`Message::validate`); it must not
+//! encode or authenticate (`codec`, `auth`) nor check a message against a map:
+//! a node past the receiver's map is the receiver's to refuse.
 
 use core::fmt;
 

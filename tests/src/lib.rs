@@ -1,5 +1,6 @@
 //! End-to-end tests live in `tests/tests/`; this library holds what several
-//! of them share.
+//! of them share (where the built binaries are, running them). It holds no
+//! test itself and is never a dependency of the product crates.
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};

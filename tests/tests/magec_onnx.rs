@@ -8,8 +8,7 @@ use std::path::Path;
 use firmware_agent::strategy::StrategyKind;
 use hil_sim::scenario::Scenario;
 use model_export::mappo::Learner;
-use model_export::rollout;
-use model_export::train::LearnerPolicy;
+use model_export::rollout::{self, LearnerPolicy};
 
 const SEEDS: u64 = 3;
 

@@ -17,6 +17,10 @@
 //! unless already present. So node `i` first lists the earlier nodes that
 //! named it, then its own list (skipping those already present). Parallel
 //! edges (`example.graph` lists 8–12 twice) collapse into one.
+//!
+//! It works on bytes and text only and must not touch the file system: reading
+//! a path, or a shipped map by name, is `shipped`'s, and the graph's checks are
+//! the map's own (`validate`).
 
 use nalgebra::Point2;
 use proto::NodeId;

@@ -8,6 +8,10 @@
 //! statistics for any seed. Neighbours are in ascending id order, which is
 //! also what the file reader's insertion rule yields for such lists, so a
 //! generated map survives a write/read round trip unchanged.
+//!
+//! It builds maps in memory from a seed and must not read or write files: a
+//! generated map is written with `to_graph_format` (`hil-sim generate`), and
+//! which family and size to draw is the caller's.
 
 use nalgebra::{Point2, Vector2};
 use proto::NodeId;

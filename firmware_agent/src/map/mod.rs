@@ -7,6 +7,10 @@
 //! the reference rule (networkx edge-insertion order while the `.graph` file is
 //! read; see `format`). Everything else in the project asks this module for
 //! neighbours, so there is exactly one order.
+//!
+//! It owns the validated graph and its checks; a `Map` never changes once
+//! built, and it must not know robots, visits or idleness (the belief and the
+//! worlds keep those).
 
 mod format;
 mod generate;

@@ -1,5 +1,9 @@
 //! All-pairs shortest paths: one Dijkstra per source over the sparse graph
 //! (patrol graphs have mean degree 2–3, so this beats Floyd–Warshall by far).
+//!
+//! It is computed once, when a map is built, and read only through `Map`
+//! (`distance`, `next_hop`, `diameter`); nothing outside the map module may use
+//! it.
 
 use std::cmp::Ordering;
 use std::collections::BinaryHeap;

@@ -1,6 +1,10 @@
 //! The standard maps shipped in `maps/`, compiled into the binary so an agent
 //! or the simulator can load them by name wherever it runs, and the reference's
 //! initial poses (`maps/initial_poses.txt`).
+//!
+//! It owns the names, the embedded texts and reading a path's bytes; it must
+//! not parse a graph itself (`format` does) nor write maps (`hil-sim generate`
+//! does, with `to_graph_format`).
 
 use nalgebra::Point2;
 

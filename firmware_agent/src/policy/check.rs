@@ -25,6 +25,10 @@
 //! must take row ids from a tensor of `N` rows, as the exporter's do. It is
 //! no second type checker: other dimensions are left to tract, which reports
 //! a mismatch as an error.
+//!
+//! It only checks the decoded protobuf and must not change it: reading the
+//! file, checking the metadata and the interface against `contract`, and
+//! building tract's plan are `model`'s.
 
 use std::collections::HashMap;
 
@@ -294,119 +298,127 @@ fn check_node(node: &pb::NodeProto, known: &HashMap<&str, Known>) -> Result<Know
                 .ok_or_else(|| format!("input {name:?} is defined by no earlier node"))
         })
         .collect::<Result<_, _>>()?;
-    let rank = |i: usize| inputs[i].rank;
+    let rank = inputs[0].rank;
     Ok(match node.op_type.as_str() {
         "Add" | "Equal" | "Mul" | "Where" => broadcast(&inputs),
         "Cast" | "Relu" => same_rows(inputs[0]),
         "Identity" => inputs[0].clone(),
         "Softmax" | "LayerNormalization" => {
-            axis(node, -1, rank(0))?;
+            axis(node, -1, rank)?;
             same_rows(inputs[0])
         }
         "DequantizeLinear" | "QuantizeLinear" => {
             if inputs[1].rank == 1 {
-                axis(node, 1, rank(0))?;
+                axis(node, 1, rank)?;
             } else if inputs[1].rank > 1 {
                 return Err("a scale of rank above 1".into());
             }
             same_rows(inputs[0])
         }
-        "Shape" => {
-            if node
-                .attribute
-                .iter()
-                .any(|a| a.name == "start" || a.name == "end")
-            {
-                return Err("Shape with start or end".into());
-            }
-            Known {
-                dims: Some(vec![rank(0) as i64]),
-                shape_of_rows: inputs[0].rows,
-                ..Known::of_rank(1)
-            }
-        }
+        "Shape" => shape(node, inputs[0])?,
         "Gather" => gather(node, inputs[0], inputs[1])?,
-        "Unsqueeze" => {
-            let axes = inputs[1].ints.as_ref().ok_or("axes are not a constant")?;
-            let out = rank(0) + axes.len();
-            let mut seen = vec![false; out];
-            for &a in axes {
-                let i = normalise(a, out).ok_or_else(|| format!("axis {a} outside rank {out}"))?;
-                if std::mem::replace(&mut seen[i], true) {
-                    return Err(format!("axis {a} twice"));
-                }
-            }
-            Known {
-                rows: !seen[0] && inputs[0].rows,
-                single: seen[0] || inputs[0].single,
-                row_ids: inputs[0].row_ids,
-                ..Known::of_rank(out)
-            }
-        }
-        "Reshape" => {
-            let shape = inputs[1]
-                .ints
-                .as_ref()
-                .ok_or("the shape is not a constant")?;
-            if inputs[1].rank != 1 {
-                return Err("the shape is not a vector".into());
-            }
-            if shape.iter().filter(|&&d| d == -1).count() > 1 || shape.iter().any(|&d| d < -1) {
-                return Err(format!("shape {shape:?}"));
-            }
-            if shape
-                .iter()
-                .enumerate()
-                .any(|(i, &d)| d == 0 && i >= rank(0))
-            {
-                return Err(format!(
-                    "shape {shape:?} copies a dimension the input lacks"
-                ));
-            }
-            Known {
-                single: shape.first() == Some(&1),
-                row_ids: inputs[0].row_ids,
-                ..Known::of_rank(shape.len())
-            }
-        }
+        "Unsqueeze" => unsqueeze(inputs[0], inputs[1])?,
+        "Reshape" => reshape(inputs[0], inputs[1])?,
         "Range" => range(&inputs)?,
-        "MatMul" | "MatMulInteger" => {
-            let (a, b) = (rank(0), rank(1));
-            if a == 0 || b == 0 {
-                return Err("a scalar operand".into());
-            }
-            for zero_point in inputs.iter().skip(2) {
-                if zero_point.rank > 1 {
-                    return Err("a zero point of rank above 1".into());
-                }
-            }
-            let out = match (a, b) {
-                (1, 1) => 0,
-                (1, b) => b - 1,
-                (a, 1) => a - 1,
-                (a, b) => a.max(b),
-            };
-            Known {
-                // `[N, k] · [k, m]` has the rows of its left operand.
-                rows: a == 2 && b == 2 && inputs[0].rows,
-                ..Known::of_rank(out)
-            }
-        }
-        "Concat" => {
-            let r = rank(0);
-            if inputs.iter().any(|k| k.rank != r) {
-                return Err("inputs of different ranks".into());
-            }
-            if !node.attribute.iter().any(|a| a.name == "axis") {
-                return Err("no axis".into());
-            }
-            let a = axis(node, 0, r)?;
-            Known {
-                rows: a > 0 && inputs.iter().all(|k| k.rows),
-                ..Known::of_rank(r)
-            }
-        }
+        "MatMul" | "MatMulInteger" => matmul(&inputs)?,
+        "Concat" => concat(node, &inputs)?,
         _ => unreachable!("operators are matched above"),
+    })
+}
+
+/// `Shape` of the whole tensor (no `start` or `end`): a vector of its rank.
+fn shape(node: &pb::NodeProto, x: &Known) -> Result<Known, String> {
+    if node
+        .attribute
+        .iter()
+        .any(|a| a.name == "start" || a.name == "end")
+    {
+        return Err("Shape with start or end".into());
+    }
+    Ok(Known {
+        dims: Some(vec![x.rank as i64]),
+        shape_of_rows: x.rows,
+        ..Known::of_rank(1)
+    })
+}
+
+/// `Unsqueeze` by constant axes, each within the output rank, once.
+fn unsqueeze(x: &Known, axes: &Known) -> Result<Known, String> {
+    let axes = axes.ints.as_ref().ok_or("axes are not a constant")?;
+    let out = x.rank + axes.len();
+    let mut seen = vec![false; out];
+    for &a in axes {
+        let i = normalise(a, out).ok_or_else(|| format!("axis {a} outside rank {out}"))?;
+        if std::mem::replace(&mut seen[i], true) {
+            return Err(format!("axis {a} twice"));
+        }
+    }
+    Ok(Known {
+        rows: !seen[0] && x.rows,
+        single: seen[0] || x.single,
+        row_ids: x.row_ids,
+        ..Known::of_rank(out)
+    })
+}
+
+/// `Reshape` to a constant shape vector with at most one `-1`, copying no
+/// dimension the input lacks.
+fn reshape(x: &Known, shape: &Known) -> Result<Known, String> {
+    let dims = shape.ints.as_ref().ok_or("the shape is not a constant")?;
+    if shape.rank != 1 {
+        return Err("the shape is not a vector".into());
+    }
+    if dims.iter().filter(|&&d| d == -1).count() > 1 || dims.iter().any(|&d| d < -1) {
+        return Err(format!("shape {dims:?}"));
+    }
+    if dims.iter().enumerate().any(|(i, &d)| d == 0 && i >= x.rank) {
+        return Err(format!("shape {dims:?} copies a dimension the input lacks"));
+    }
+    Ok(Known {
+        single: dims.first() == Some(&1),
+        row_ids: x.row_ids,
+        ..Known::of_rank(dims.len())
+    })
+}
+
+/// `MatMul` and `MatMulInteger`: no scalar operand, zero points of rank
+/// at most 1.
+fn matmul(inputs: &[&Known]) -> Result<Known, String> {
+    let (a, b) = (inputs[0].rank, inputs[1].rank);
+    if a == 0 || b == 0 {
+        return Err("a scalar operand".into());
+    }
+    for zero_point in inputs.iter().skip(2) {
+        if zero_point.rank > 1 {
+            return Err("a zero point of rank above 1".into());
+        }
+    }
+    let out = match (a, b) {
+        (1, 1) => 0,
+        (1, b) => b - 1,
+        (a, 1) => a - 1,
+        (a, b) => a.max(b),
+    };
+    Ok(Known {
+        // `[N, k] · [k, m]` has the rows of its left operand.
+        rows: a == 2 && b == 2 && inputs[0].rows,
+        ..Known::of_rank(out)
+    })
+}
+
+/// `Concat` of inputs of one rank along an explicit axis.
+fn concat(node: &pb::NodeProto, inputs: &[&Known]) -> Result<Known, String> {
+    let r = inputs[0].rank;
+    if inputs.iter().any(|k| k.rank != r) {
+        return Err("inputs of different ranks".into());
+    }
+    if !node.attribute.iter().any(|a| a.name == "axis") {
+        return Err("no axis".into());
+    }
+    let a = axis(node, 0, r)?;
+    Ok(Known {
+        rows: a > 0 && inputs.iter().all(|k| k.rows),
+        ..Known::of_rank(r)
     })
 }
 

@@ -16,6 +16,10 @@
 //! Outputs: `probabilities` and `logits`, both f32 `[G, MAX_DEGREE]`; a
 //! masked slot has probability exactly 0. `G` is the number of graphs laid
 //! side by side (1 on a robot).
+//!
+//! It must not check or write anything itself: it holds the names and keys, the
+//! runtime checks a file against them (`model`, `check`) and the exporter
+//! writes them (`model_export::export`).
 
 /// Input names, in the file's input order.
 pub const INPUTS: [&str; 6] = [

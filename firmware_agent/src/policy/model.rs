@@ -6,6 +6,10 @@
 //! is also called behind `catch_unwind`, so that a malformed graph the check
 //! lets through and that makes tract panic is an error too, where panics
 //! unwind.
+//!
+//! It owns the loaded plan and what the file says about itself; it must not run
+//! the actor or build observations: `Policy` runs the plan for one robot, and
+//! `observation` builds its input.
 
 use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::path::Path;

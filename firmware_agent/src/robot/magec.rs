@@ -9,6 +9,10 @@
 //! ring orders them with the clock and one key authenticates them: there
 //! is nothing left for [`Robot::step`] to do, and this interface opens no
 //! session of its own.
+//!
+//! It must not read or write the robot's frames itself: the link delivers them
+//! to the agent and the agent queues the goals, so a change to the robot topics
+//! belongs there, not here.
 
 use super::{Robot, RobotError};
 use crate::agent::{Agent, Notice};

@@ -26,6 +26,7 @@ pub mod ros2;
 
 use serde::{Deserialize, Serialize};
 
+pub use crate::agent::RobotMode;
 use crate::agent::{Agent, Notice};
 
 /// `robot` in the agent's configuration: `{"interface": "magec"}` (the
@@ -75,34 +76,6 @@ impl RobotSettings {
             },
         }
     }
-}
-
-/// What differs in the agent between the interfaces.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct RobotMode {
-    /// Goals go out as frames on `robot/<id>/goal` (else the [`Robot`]
-    /// reads [`Agent::robot_target`]).
-    pub goal_frames: bool,
-    /// The robot must confirm an arrival ([`Agent::confirm_arrival`]) before
-    /// the pose counts (Nav2's SUCCEEDED), rather than the pose alone.
-    pub confirmed_arrival: bool,
-    /// What the robot senses is computed onboard from its pose and the
-    /// peers' state messages, not reported by the robot.
-    pub onboard_perception: bool,
-}
-
-impl RobotMode {
-    pub const MAGEC: RobotMode = RobotMode {
-        goal_frames: true,
-        confirmed_arrival: false,
-        onboard_perception: false,
-    };
-    /// A ROS 2 robot with the default `robot.sensing = "onboard"`.
-    pub const ROS2: RobotMode = RobotMode {
-        goal_frames: false,
-        confirmed_arrival: true,
-        onboard_perception: true,
-    };
 }
 
 /// One robot interface.

@@ -1,6 +1,9 @@
 //! CR, Conscientious Reactive (patrolling_sim `Conscientious_Reactive_Agent`):
 //! go to the neighbour this robot believes has been idle longest; random tie.
 //! Uses only the robot's own belief.
+//!
+//! It must not read or send messages, nor record the visit itself: the owner
+//! has folded it into the belief before `decide`.
 
 use proto::NodeId;
 use rand_chacha::ChaCha8Rng;

@@ -3,6 +3,10 @@
 //! patrolling_sim's heuristic `Cyclic_Agent`, which depends on glibc `rand()`
 //! (see `patrolling_sim.md` §4.5). With robots spread evenly along the walk
 //! this is the optimal strategy for worst idleness (Chevaleyre 2004).
+//!
+//! It owns only its place in the walk; it must not solve the tour (the fleet's
+//! `FleetPlan` does, once, so every robot follows the same walk), and it reads
+//! no belief and sends no messages.
 
 use std::sync::Arc;
 

@@ -23,6 +23,10 @@
 //! On an attrition notice SEBS forgets the lost robot's last intention; the
 //! reference keeps it forever, which only penalises a node nobody is heading
 //! for. This is the one deliberate departure.
+//!
+//! It owns SEBS's intentions and the message it queues per decision; it must
+//! not fold peers' visits into the belief (the owner has, before `on_message`)
+//! nor send (the owner drains `poll_outbox`).
 
 use proto::{AgentId, Body, NodeId};
 use rand_chacha::ChaCha8Rng;

@@ -5,6 +5,9 @@
 //! with Cmax and Imax taken over the neighbours; random tie. Edge lengths are
 //! the Euclidean metres of the map, not the file's pixel costs (same ratios
 //! up to the file's rounding).
+//!
+//! Like CR it uses only the robot's own belief: it must not read or send
+//! messages, and it owns nothing but its tie-breaking generator.
 
 use proto::NodeId;
 use rand_chacha::ChaCha8Rng;

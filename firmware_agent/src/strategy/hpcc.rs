@@ -11,6 +11,10 @@
 //!
 //! All search buffers are allocated at construction: a decision allocates
 //! nothing.
+//!
+//! It owns its path; like CR it must not read or send messages. It returns the
+//! path's next hop, not the goal, so the robot follows the modified-cost path
+//! rather than the shortest one.
 
 use std::cmp::Ordering;
 use std::collections::BinaryHeap;

@@ -1,4 +1,7 @@
 //! RAND: a uniformly random neighbour (patrolling_sim `Random_Agent`).
+//!
+//! It owns nothing but its seeded generator; it must not read the belief or any
+//! message, and it sends none.
 
 use proto::NodeId;
 use rand::Rng;

@@ -1,5 +1,8 @@
 //! Figures over seeds: the statistics of a metric for one setting and
 //! strategy, and the spread of its idleness over time.
+//!
+//! It computes in memory only: it must not read files (`store` does) nor format
+//! anything (`report` does).
 
 use std::collections::HashMap;
 

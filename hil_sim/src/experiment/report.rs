@@ -4,6 +4,10 @@
 //! The tables have one row per setting, its parameters in their own columns
 //! (so a reader, or a test, can find a row's runs in `runs.csv`), and one
 //! column per strategy: `mean ± sd (n)` over seeds, the lowest mean in bold.
+//!
+//! It builds text and JSON values only: it must not write a file (the
+//! experiment's `run` does) nor draw a chart (`plots` does; the report only
+//! links them).
 
 use std::fmt::Write;
 

@@ -7,6 +7,9 @@
 //! A run is finished when both files read back. The series is written first
 //! and the run file last, through a temporary name and a rename, so a run
 //! interrupted half-way is run again rather than taken as done.
+//!
+//! It owns the layout, the run keys and the records; it must not run a scenario
+//! or decide which runs to do: the experiment's `run` asks it what is finished.
 
 use std::path::{Path, PathBuf};
 

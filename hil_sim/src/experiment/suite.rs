@@ -7,6 +7,9 @@
 //! names, radii, fractions — so a typo stops it before any run, with the
 //! file and the field in the message. Maps and models are loaded by each run,
 //! so a run whose map or model cannot be loaded fails alone and is reported.
+//!
+//! It must not run anything or keep results: the experiment's `run` runs the
+//! settings it expands, and `store` keeps what they give.
 
 use std::path::Path;
 
@@ -324,6 +327,103 @@ struct Condition {
     burst: Option<f64>,
 }
 
+/// What every group of a suite shares unless it sets its own: the
+/// defaults, the run's length and, with `--quick`, its attrition schedule.
+struct Shared {
+    map: String,
+    agents: usize,
+    duration_s: f64,
+    speed_mps: f64,
+    speed_noise: f64,
+    start: StartMode,
+    model: String,
+    quick_attrition: Option<Vec<f64>>,
+}
+
+/// One group's settings (every map × fleet size × condition × attrition),
+/// checked; `invalid(field, problem)` makes the error for one of its fields.
+fn group(
+    g: &GroupFile,
+    shared: &Shared,
+    invalid: &dyn Fn(&str, String) -> SuiteError,
+) -> Result<Group, SuiteError> {
+    let strategies = g
+        .strategies
+        .iter()
+        .map(|s| StrategyKind::parse(s).map_err(|e| invalid("strategies", e.to_string())))
+        .collect::<Result<Vec<_>, _>>()?;
+    let maps = g.maps.clone().unwrap_or_else(|| vec![shared.map.clone()]);
+    let agents = g.agents.clone().unwrap_or_else(|| vec![shared.agents]);
+    for (name, empty) in [
+        ("strategies", strategies.is_empty()),
+        ("maps", maps.is_empty()),
+        ("agents", agents.is_empty()),
+        ("conditions", g.conditions.is_empty()),
+        ("attrition_s", g.attrition_s.is_empty()),
+    ] {
+        if empty {
+            return Err(invalid(name, "must list at least one entry".into()));
+        }
+    }
+    if agents.contains(&0) {
+        return Err(invalid("agents", "a fleet needs at least one robot".into()));
+    }
+    for (ci, c) in g.conditions.iter().enumerate() {
+        if !(0.0..=1.0).contains(&c.comms) {
+            return Err(invalid(
+                &format!("conditions[{ci}].comms"),
+                format!("a delivered fraction between 0 and 1, got {}", c.comms),
+            ));
+        }
+        if let Some(b) = c.burst
+            && !(b.is_finite() && b >= 1.0)
+        {
+            return Err(invalid(
+                &format!("conditions[{ci}].burst"),
+                format!("a mean burst length ≥ 1 message, got {b}"),
+            ));
+        }
+    }
+    for times in &g.attrition_s {
+        if let Some(t) = times.iter().find(|t| !(t.is_finite() && **t >= 0.0)) {
+            return Err(invalid("attrition_s", format!("times are ≥ 0 s, got {t}")));
+        }
+    }
+    let mut settings = Vec::new();
+    for map in &maps {
+        for &n in &agents {
+            for c in &g.conditions {
+                for times in &g.attrition_s {
+                    let attrition_s = match (&shared.quick_attrition, times.is_empty()) {
+                        (Some(q), false) => q.clone(),
+                        _ => times.clone(),
+                    };
+                    settings.push(Setting {
+                        map: map.clone(),
+                        agents: n,
+                        obs_radius_m: c.obs_radius_m.0,
+                        comms: c.comms,
+                        burst: c.burst,
+                        attrition_s,
+                        duration_s: shared.duration_s,
+                        speed_mps: shared.speed_mps,
+                        speed_noise: shared.speed_noise,
+                        start: shared.start,
+                        model: shared.model.clone(),
+                    });
+                }
+            }
+        }
+    }
+    Ok(Group {
+        name: g.name.clone(),
+        description: g.description.clone(),
+        strategies,
+        settings,
+        plots: g.plots.clone(),
+    })
+}
+
 impl Suite {
     /// A shipped suite by name, or a suite file by path.
     pub fn load(name_or_path: &str, quick: bool) -> Result<Suite, SuiteError> {
@@ -391,101 +491,27 @@ impl Suite {
             ));
         }
 
-        let mut groups = Vec::new();
+        let shared = Shared {
+            map: d.map.clone().unwrap_or(base.map.clone()),
+            agents: d.agents.unwrap_or(base.agents),
+            duration_s,
+            speed_mps,
+            speed_noise,
+            start: d.start.unwrap_or(base.start),
+            model: d.model.clone().unwrap_or(base.model.clone()),
+            quick_attrition,
+        };
+        let mut groups: Vec<Group> = Vec::new();
         for (gi, g) in raw.group.iter().enumerate() {
-            let at = |f: &str| format!("group[{gi}] ({}).{f}", g.name);
-            if groups.iter().any(|o: &Group| o.name == g.name) {
-                return Err(invalid(at("name"), "two groups have this name".into()));
-            }
-            let strategies = g
-                .strategies
-                .iter()
-                .map(|s| {
-                    StrategyKind::parse(s).map_err(|e| invalid(at("strategies"), e.to_string()))
-                })
-                .collect::<Result<Vec<_>, _>>()?;
-            let maps = g
-                .maps
-                .clone()
-                .unwrap_or_else(|| vec![d.map.clone().unwrap_or(base.map.clone())]);
-            let agents = g
-                .agents
-                .clone()
-                .unwrap_or_else(|| vec![d.agents.unwrap_or(base.agents)]);
-            for (name, empty) in [
-                ("strategies", strategies.is_empty()),
-                ("maps", maps.is_empty()),
-                ("agents", agents.is_empty()),
-                ("conditions", g.conditions.is_empty()),
-                ("attrition_s", g.attrition_s.is_empty()),
-            ] {
-                if empty {
-                    return Err(invalid(at(name), "must list at least one entry".into()));
-                }
-            }
-            if agents.contains(&0) {
+            if groups.iter().any(|o| o.name == g.name) {
                 return Err(invalid(
-                    at("agents"),
-                    "a fleet needs at least one robot".into(),
+                    format!("group[{gi}] ({}).name", g.name),
+                    "two groups have this name".into(),
                 ));
             }
-            for (ci, c) in g.conditions.iter().enumerate() {
-                if !(0.0..=1.0).contains(&c.comms) {
-                    return Err(invalid(
-                        at(&format!("conditions[{ci}].comms")),
-                        format!("a delivered fraction between 0 and 1, got {}", c.comms),
-                    ));
-                }
-                if let Some(b) = c.burst
-                    && !(b.is_finite() && b >= 1.0)
-                {
-                    return Err(invalid(
-                        at(&format!("conditions[{ci}].burst")),
-                        format!("a mean burst length ≥ 1 message, got {b}"),
-                    ));
-                }
-            }
-            for times in &g.attrition_s {
-                if let Some(t) = times.iter().find(|t| !(t.is_finite() && **t >= 0.0)) {
-                    return Err(invalid(
-                        at("attrition_s"),
-                        format!("times are ≥ 0 s, got {t}"),
-                    ));
-                }
-            }
-            let mut settings = Vec::new();
-            for map in &maps {
-                for &n in &agents {
-                    for c in &g.conditions {
-                        for times in &g.attrition_s {
-                            let attrition_s = match (&quick_attrition, times.is_empty()) {
-                                (Some(q), false) => q.clone(),
-                                _ => times.clone(),
-                            };
-                            settings.push(Setting {
-                                map: map.clone(),
-                                agents: n,
-                                obs_radius_m: c.obs_radius_m.0,
-                                comms: c.comms,
-                                burst: c.burst,
-                                attrition_s,
-                                duration_s,
-                                speed_mps,
-                                speed_noise,
-                                start: d.start.unwrap_or(base.start),
-                                model: d.model.clone().unwrap_or(base.model.clone()),
-                            });
-                        }
-                    }
-                }
-            }
-            groups.push(Group {
-                name: g.name.clone(),
-                description: g.description.clone(),
-                strategies,
-                settings,
-                plots: g.plots.clone(),
-            });
+            groups.push(group(g, &shared, &|f: &str, problem| {
+                invalid(format!("group[{gi}] ({}).{f}", g.name), problem)
+            })?);
         }
         for (ri, r) in raw.reference.iter().enumerate() {
             let field = format!("reference[{ri}]");

@@ -1,6 +1,10 @@
 //! What a SIL run is asked to do ([`SilConfig`]), the run's fleet key and
 //! its file, the ports, and why a run can fail ([`SilError`]). Owns no
 //! running state.
+//!
+//! It must not start anything or hold what happens in a run: `run` and its
+//! stages act on it (the key file is written with its helper), and `hil-sim`'s
+//! `main` fills it from the flags.
 
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -12,7 +16,8 @@ use proto::{AgentId, FleetId, MAX_FLEET};
 use serde::Serialize;
 
 use super::campaign::CampaignPlan;
-use super::{nav2, unix_ns};
+use super::clock::unix_ns;
+use super::nav2;
 use crate::kinematics::PoseNoise;
 use crate::scenario::{Scenario, ScenarioError};
 use crate::view::scale::IdlenessScale;

@@ -6,6 +6,10 @@
 //! once); SIGSTOP is one that hangs or drives out of radio range with its
 //! sockets open (peers notice only when its lease runs out); SIGTERM is an
 //! orderly shutdown.
+//!
+//! It owns the processes and the reading of their logs; it must not decide when
+//! a fault happens (`inject` does) nor write an agent's configuration (`spawn`
+//! does, before the first start).
 
 use std::io::BufRead;
 use std::path::{Path, PathBuf};

@@ -26,6 +26,10 @@
 //! `wrong-hash` (every type hash another: the server's keys and tokens no
 //! longer match the agent's) and `router-down` (the router session closed,
 //! and opened afresh, goals forgotten, when the window ends).
+//!
+//! It owns each robot's router and Nav2 state; it must not move the robot or
+//! count visits: its step says where the robot drives, and the SIL's robots
+//! (`robots`) move it and record visits.
 
 use std::sync::{Arc, Mutex};
 

@@ -1,5 +1,8 @@
 //! What a SIL run reports ([`SilOutput`]): per agent, per fault noticed,
 //! latency, frames, the campaign's and the ROS 2 side's reports. Data only.
+//!
+//! It must not compute or print anything: the `report` stage fills it from what
+//! the run left, and `hil-sim`'s `main` prints and writes it.
 
 use std::path::PathBuf;
 

@@ -9,6 +9,10 @@
 //! event (spawn, kill, freeze). JSON lines rather than a binary format: a
 //! person can read them with `jq`, a truncated last line (a killed harness)
 //! loses only itself, and the reader names the line of any fault.
+//!
+//! It keeps frames as raw bytes and must not verify or interpret them (`replay`
+//! re-runs the agents on them); writing `run.mcap` is the view's (`sinks`),
+//! reading it `recording`'s.
 
 use std::io::{BufRead, BufWriter, Write};
 use std::path::Path;

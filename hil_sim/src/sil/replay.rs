@@ -30,10 +30,10 @@
 use std::collections::{BTreeMap, HashMap};
 
 use firmware_agent::agent::Agent;
-use firmware_agent::config::FleetKeyHex;
+use firmware_agent::config::{AgentConfig, FleetKeyHex};
 use firmware_agent::loss::ReceiveLoss;
 use proto::keys::{AgentTopic, Key, RobotTopic};
-use proto::{AgentId, Body, Envelope, Heard, NodeId};
+use proto::{AgentId, Body, Envelope, FleetKey, Heard, NodeId};
 use serde::Serialize;
 
 use super::record::Log;
@@ -134,6 +134,19 @@ struct Cursor {
     fresh: bool,
 }
 
+/// What the log holds of one agent's run, indexed for its replay.
+struct Indexed<'a> {
+    /// Every peer's frames in (boot, sequence) order: those to apply.
+    peer_frames: BTreeMap<AgentId, Vec<PeerFrame<'a>>>,
+    /// Every logged frame of each sender's boot: sequence number, send
+    /// time (to find gaps).
+    sent_seqs: BTreeMap<(AgentId, u32), Vec<(u32, f64)>>,
+    /// The agent's own poses and sensings by sequence number.
+    poses: HashMap<u32, &'a [u8]>,
+    senses: HashMap<u32, &'a [u8]>,
+    decisions: Vec<Recorded>,
+}
+
 /// Replays agent `agent` of `log`, whose frames are authenticated with
 /// `key` (the log's configurations have it redacted).
 pub fn replay(log: &Log, agent: AgentId, key: &FleetKeyHex) -> Result<ReplayReport, ReplayError> {
@@ -157,129 +170,27 @@ pub fn replay(log: &Log, agent: AgentId, key: &FleetKeyHex) -> Result<ReplayRepo
             .map_err(|source| ReplayError::Config { agent, source })?;
         Agent::new(setup).map_err(|source| ReplayError::Setup { agent, source })
     };
-
-    // Every sender's frames in sequence order (peer messages to apply, and
-    // everything it sent, to find gaps); the agent's own poses, sensings and
-    // decisions.
-    let mut peer_frames: BTreeMap<AgentId, Vec<PeerFrame>> = BTreeMap::new();
-    // Every logged frame of each sender's boot: sequence number, send time.
-    let mut sent_seqs: BTreeMap<(AgentId, u32), Vec<(u32, f64)>> = BTreeMap::new();
-    let mut poses: HashMap<u32, &[u8]> = HashMap::new();
-    let mut senses: HashMap<u32, &[u8]> = HashMap::new();
-    let mut decisions = Vec::new();
-    for f in &log.frames {
-        let Ok(msg) = proto::decode(&f.bytes, &fleet_key) else {
-            continue;
-        };
-        let (boot, seq, time_s) = (msg.envelope.boot, msg.envelope.seq, msg.envelope.time_s);
-        match f.key {
-            Key::Agent { id, .. } if id == agent => {
-                sent_seqs.entry((id, boot)).or_default().push((seq, time_s))
-            }
-            Key::Decision { id, .. } if id == agent => {
-                sent_seqs.entry((id, boot)).or_default().push((seq, time_s));
-                if let Body::Decision {
-                    node,
-                    previous,
-                    goal,
-                    pose_seq,
-                    sensed_seq,
-                    heard,
-                    gone,
-                } = msg.body
-                {
-                    decisions.push(Recorded {
-                        boot,
-                        time_s,
-                        node,
-                        previous,
-                        goal,
-                        pose_seq,
-                        sensed_seq,
-                        heard: heard.to_vec(),
-                        gone,
-                    });
-                }
-            }
-            Key::Agent { id, topic, .. } => {
-                sent_seqs.entry((id, boot)).or_default().push((seq, time_s));
-                peer_frames
-                    .entry(id)
-                    .or_default()
-                    .push(((boot, seq), topic, &f.bytes));
-            }
-            Key::Decision { id, .. } => {
-                sent_seqs.entry((id, boot)).or_default().push((seq, time_s))
-            }
-            Key::Robot { id, topic, .. } => match topic {
-                RobotTopic::Goal => sent_seqs.entry((id, boot)).or_default().push((seq, time_s)),
-                RobotTopic::Pose if id == agent => {
-                    poses.insert(seq, &f.bytes);
-                }
-                RobotTopic::Sense if id == agent => {
-                    senses.insert(seq, &f.bytes);
-                }
-                _ => {}
-            },
-            _ => {}
-        }
-    }
-    if decisions.is_empty() {
+    let mut ix = index(log, agent, &fleet_key);
+    if ix.decisions.is_empty() {
         return Err(ReplayError::NoDecisions(agent));
-    }
-    for frames in peer_frames.values_mut() {
-        frames.sort_by_key(|f| f.0);
     }
     // When each boot of the agent started: the time of the first frame it
     // sent (`start` sends one at the first pose).
-    let started: BTreeMap<u32, f64> = sent_seqs
+    let started: BTreeMap<u32, f64> = ix
+        .sent_seqs
         .range((agent, 0)..=(agent, u32::MAX))
         .map(|(&(_, boot), s)| (boot, s.iter().map(|f| f.1).fold(f64::INFINITY, f64::min)))
         .collect();
-    // The sequence numbers missing from each sender boot's logged run, and
-    // of them those the agent may have heard: all of them, but where its
-    // injected loss is memoryless (Bernoulli, the SIL's default), those
-    // whose draw delivers them (judged at the time of the logged frame
-    // before the gap, for the loss windows).
-    let mut probe = config
-        .fault_injection
-        .as_ref()
-        .filter(|f| matches!(f.loss, firmware_agent::loss::LossModel::Bernoulli { .. }))
-        .map(|f| {
-            ReceiveLoss::new(f.loss.clone(), f.seed, agent, config.fleet_size)
-                .with_windows(f.windows.clone())
-        });
-    let mut missing_frames = 0;
-    let mut gaps: BTreeMap<(AgentId, u32), Vec<u32>> = BTreeMap::new();
-    for (&(sender, boot), s) in &mut sent_seqs {
-        s.sort_unstable_by_key(|f| f.0);
-        s.dedup_by_key(|f| f.0);
-        for w in s.windows(2) {
-            let ((before, time_s), (after, _)) = (w[0], w[1]);
-            for seq in before.saturating_add(1)..after {
-                missing_frames += 1;
-                let env = Envelope {
-                    fleet: config.fleet,
-                    sender,
-                    boot,
-                    seq,
-                    time_s,
-                };
-                if sender != agent && probe.as_mut().is_none_or(|p| p.delivers_message(&env)) {
-                    gaps.entry((sender, boot)).or_default().push(seq);
-                }
-            }
-        }
-    }
-    let mut first_unverifiable = None;
+    let (missing_frames, gaps) = gaps(&config, agent, &mut ix.sent_seqs);
 
+    let mut first_unverifiable = None;
     let mut cursors: BTreeMap<AgentId, Cursor> = BTreeMap::new();
     let mut life: Option<(u32, Agent)> = None;
     let mut lives = 0;
     let mut frames_applied = 0;
     let mut matched = 0;
     let mut first_mismatch = None;
-    for (index, d) in decisions.iter().enumerate() {
+    for (index, d) in ix.decisions.iter().enumerate() {
         let live = match &mut life {
             Some((boot, live)) if *boot == d.boot => live,
             _ => {
@@ -293,44 +204,10 @@ pub fn replay(log: &Log, agent: AgentId, key: &FleetKeyHex) -> Result<ReplayRepo
             }
         };
         live.set_sim_time(d.time_s);
-        for (&sender, frames) in &peer_frames {
-            let heard = d
-                .heard
-                .get(usize::from(sender))
-                .copied()
-                .unwrap_or_default();
-            if heard.last == 0 {
-                continue;
-            }
-            if first_unverifiable.is_none()
-                && gaps.get(&(sender, heard.boot)).is_some_and(|g| {
-                    g.iter()
-                        .any(|&seq| (heard.first..=heard.last).contains(&seq))
-                })
-            {
-                first_unverifiable = Some(index);
-            }
-            let cursor = cursors.entry(sender).or_insert(Cursor {
-                next: 0,
-                fresh: true,
-            });
-            while let Some(&((boot, seq), topic, bytes)) = frames.get(cursor.next) {
-                if (boot, seq) > (heard.boot, heard.last) {
-                    break;
-                }
-                cursor.next += 1;
-                let in_this_life = if boot == heard.boot {
-                    seq >= heard.first
-                } else {
-                    !cursor.fresh
-                };
-                if in_this_life {
-                    live.on_peer_frame(sender, topic, bytes);
-                    frames_applied += 1;
-                }
-            }
-            cursor.fresh = false;
+        if first_unverifiable.is_none() && heard_a_gap(d, &ix.peer_frames, &gaps) {
+            first_unverifiable = Some(index);
         }
+        frames_applied += give_heard_frames(live, d, &ix.peer_frames, &mut cursors);
         for peer in 0..config.fleet_size as AgentId {
             let bit = 1u32 << peer;
             let now_gone = d.gone & bit != 0;
@@ -341,10 +218,10 @@ pub fn replay(log: &Log, agent: AgentId, key: &FleetKeyHex) -> Result<ReplayRepo
                 live.on_peer_up(peer);
             }
         }
-        if let Some(pose) = poses.get(&d.pose_seq) {
+        if let Some(pose) = ix.poses.get(&d.pose_seq) {
             live.set_pose_for_replay(pose);
         }
-        if let Some(sense) = senses.get(&d.sensed_seq) {
+        if let Some(sense) = ix.senses.get(&d.sensed_seq) {
             live.on_sense_frame(sense);
         }
         let previous = (d.previous != d.node).then_some(d.previous);
@@ -366,7 +243,7 @@ pub fn replay(log: &Log, agent: AgentId, key: &FleetKeyHex) -> Result<ReplayRepo
     Ok(ReplayReport {
         agent,
         strategy,
-        decisions: decisions.len(),
+        decisions: ix.decisions.len(),
         lives,
         matched,
         first_mismatch,
@@ -374,4 +251,192 @@ pub fn replay(log: &Log, agent: AgentId, key: &FleetKeyHex) -> Result<ReplayRepo
         missing_frames,
         first_unverifiable,
     })
+}
+
+/// Sorts the log's frames for the replay of `agent`: every sender's frames
+/// in sequence order (peer messages to apply, and everything it sent, to
+/// find gaps), the agent's own poses, sensings and decisions. Frames that
+/// do not decode under the key are left out.
+fn index<'a>(log: &'a Log, agent: AgentId, fleet_key: &FleetKey) -> Indexed<'a> {
+    let mut ix = Indexed {
+        peer_frames: BTreeMap::new(),
+        sent_seqs: BTreeMap::new(),
+        poses: HashMap::new(),
+        senses: HashMap::new(),
+        decisions: Vec::new(),
+    };
+    for f in &log.frames {
+        let Ok(msg) = proto::decode(&f.bytes, fleet_key) else {
+            continue;
+        };
+        let (boot, seq, time_s) = (msg.envelope.boot, msg.envelope.seq, msg.envelope.time_s);
+        let sent = match f.key {
+            Key::Agent { id, .. } | Key::Decision { id, .. } => Some(id),
+            Key::Robot {
+                id,
+                topic: RobotTopic::Goal,
+                ..
+            } => Some(id),
+            _ => None,
+        };
+        if let Some(id) = sent {
+            ix.sent_seqs
+                .entry((id, boot))
+                .or_default()
+                .push((seq, time_s));
+        }
+        match f.key {
+            Key::Decision { id, .. } if id == agent => {
+                if let Body::Decision {
+                    node,
+                    previous,
+                    goal,
+                    pose_seq,
+                    sensed_seq,
+                    heard,
+                    gone,
+                } = msg.body
+                {
+                    ix.decisions.push(Recorded {
+                        boot,
+                        time_s,
+                        node,
+                        previous,
+                        goal,
+                        pose_seq,
+                        sensed_seq,
+                        heard: heard.to_vec(),
+                        gone,
+                    });
+                }
+            }
+            Key::Agent { id, topic, .. } if id != agent => {
+                ix.peer_frames
+                    .entry(id)
+                    .or_default()
+                    .push(((boot, seq), topic, &f.bytes));
+            }
+            Key::Robot { id, topic, .. } if id == agent => match topic {
+                RobotTopic::Pose => {
+                    ix.poses.insert(seq, &f.bytes);
+                }
+                RobotTopic::Sense => {
+                    ix.senses.insert(seq, &f.bytes);
+                }
+                _ => {}
+            },
+            _ => {}
+        }
+    }
+    for frames in ix.peer_frames.values_mut() {
+        frames.sort_by_key(|f| f.0);
+    }
+    ix
+}
+
+/// The sequence numbers missing from each sender boot's logged run (their
+/// count), and of them those the agent may have heard: all of them, but
+/// where its injected loss is memoryless (Bernoulli, the SIL's default),
+/// those whose draw delivers them (judged at the time of the logged frame
+/// before the gap, for the loss windows). Sorts and dedups `sent_seqs`.
+fn gaps(
+    config: &AgentConfig,
+    agent: AgentId,
+    sent_seqs: &mut BTreeMap<(AgentId, u32), Vec<(u32, f64)>>,
+) -> (usize, BTreeMap<(AgentId, u32), Vec<u32>>) {
+    let mut probe = config
+        .fault_injection
+        .as_ref()
+        .filter(|f| matches!(f.loss, firmware_agent::loss::LossModel::Bernoulli { .. }))
+        .map(|f| {
+            ReceiveLoss::new(f.loss.clone(), f.seed, agent, config.fleet_size)
+                .with_windows(f.windows.clone())
+        });
+    let mut missing_frames = 0;
+    let mut gaps: BTreeMap<(AgentId, u32), Vec<u32>> = BTreeMap::new();
+    for (&(sender, boot), s) in sent_seqs.iter_mut() {
+        s.sort_unstable_by_key(|f| f.0);
+        s.dedup_by_key(|f| f.0);
+        for w in s.windows(2) {
+            let ((before, time_s), (after, _)) = (w[0], w[1]);
+            for seq in before.saturating_add(1)..after {
+                missing_frames += 1;
+                let env = Envelope {
+                    fleet: config.fleet,
+                    sender,
+                    boot,
+                    seq,
+                    time_s,
+                };
+                if sender != agent && probe.as_mut().is_none_or(|p| p.delivers_message(&env)) {
+                    gaps.entry((sender, boot)).or_default().push(seq);
+                }
+            }
+        }
+    }
+    (missing_frames, gaps)
+}
+
+/// Whether decision `d` heard, of some peer with logged frames, a range
+/// with a frame the log lacks and the agent may have received: the replay
+/// cannot verify it.
+fn heard_a_gap(
+    d: &Recorded,
+    peer_frames: &BTreeMap<AgentId, Vec<PeerFrame>>,
+    gaps: &BTreeMap<(AgentId, u32), Vec<u32>>,
+) -> bool {
+    peer_frames.keys().any(|&sender| {
+        let heard = d
+            .heard
+            .get(usize::from(sender))
+            .copied()
+            .unwrap_or_default();
+        heard.last != 0
+            && gaps.get(&(sender, heard.boot)).is_some_and(|g| {
+                g.iter()
+                    .any(|&seq| (heard.first..=heard.last).contains(&seq))
+            })
+    })
+}
+
+/// Gives `live` every peer frame decision `d` says it had heard by then
+/// (each peer's cursor moves on); returns how many it was given.
+fn give_heard_frames(
+    live: &mut Agent,
+    d: &Recorded,
+    peer_frames: &BTreeMap<AgentId, Vec<PeerFrame>>,
+    cursors: &mut BTreeMap<AgentId, Cursor>,
+) -> usize {
+    let mut applied = 0;
+    for (&sender, frames) in peer_frames {
+        let heard = d
+            .heard
+            .get(usize::from(sender))
+            .copied()
+            .unwrap_or_default();
+        if heard.last == 0 {
+            continue;
+        }
+        let cursor = cursors.entry(sender).or_insert(Cursor {
+            next: 0,
+            fresh: true,
+        });
+        while let Some(&((boot, seq), topic, bytes)) = frames.get(cursor.next) {
+            if (boot, seq) > (heard.boot, heard.last) {
+                break;
+            }
+            cursor.next += 1;
+            let in_this_life = if boot == heard.boot {
+                seq >= heard.first
+            } else {
+                !cursor.fresh
+            };
+            if in_this_life {
+                live.on_peer_frame(sender, topic, bytes);
+                applied += 1;
+            }
+        }
+        cursor.fresh = false;
+    }
+    applied
 }

@@ -12,6 +12,7 @@
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 
+use firmware_agent::map::Map;
 use foxglove::messages::{
     ArrowPrimitive, Color, LinePrimitive, Log, Point3, Pose, Quaternion, SceneEntity, SceneUpdate,
     SpherePrimitive, TextPrimitive, Timestamp, Vector3, line_primitive, log,
@@ -23,7 +24,7 @@ use serde::Serialize;
 
 use super::frames::{FleetEvent, FrameReader, Level, Refusals};
 use super::scale::IdlenessScale;
-use super::state::FleetView;
+use super::state::{FleetView, RobotView};
 
 /// Topics of the decoded channels.
 pub const SCENE_TOPIC: &str = "/scene";
@@ -376,134 +377,163 @@ fn scene(
     parts: Parts,
 ) -> SceneUpdate {
     let map = view.map();
-    let pos = map.positions();
     let spacing = f64::from(map.total_edge_length()) / map.edge_count().max(1) as f64;
     let node_d = (spacing * 0.18).clamp(0.2, 5.0);
-    let font = node_d * 0.9;
     let mut update = SceneUpdate::default();
     if parts.graph {
-        let mut graph = entity("graph", log_ns);
-        let mut points = Vec::new();
-        for u in 0..map.node_count() {
-            for &v in map.neighbours(u as proto::NodeId) {
-                if usize::from(v) > u {
-                    for q in [pos[u], pos[usize::from(v)]] {
-                        points.push(Point3 {
-                            x: f64::from(q.x),
-                            y: f64::from(q.y),
-                            z: 0.0,
-                        });
-                    }
+        update
+            .entities
+            .extend(graph_entities(map, scale, node_d, log_ns));
+    }
+    if parts.nodes {
+        update
+            .entities
+            .push(node_entity(map, idleness, scale, node_d, log_ns));
+    }
+    for r in view.robots() {
+        if let (Some(x), Some(y)) = (r.x_m, r.y_m) {
+            update.entities.push(robot_entity(r, x, y, node_d, log_ns));
+        }
+    }
+    update
+}
+
+/// The graph's edges (each once) and the idleness legend above the map.
+fn graph_entities(map: &Map, scale: &IdlenessScale, node_d: f64, log_ns: u64) -> [SceneEntity; 2] {
+    let pos = map.positions();
+    let font = node_d * 0.9;
+    let mut graph = entity("graph", log_ns);
+    let mut points = Vec::new();
+    for u in 0..map.node_count() {
+        for &v in map.neighbours(u as proto::NodeId) {
+            if usize::from(v) > u {
+                for q in [pos[u], pos[usize::from(v)]] {
+                    points.push(Point3 {
+                        x: f64::from(q.x),
+                        y: f64::from(q.y),
+                        z: 0.0,
+                    });
                 }
             }
         }
-        graph.lines.push(LinePrimitive {
-            r#type: line_primitive::Type::LineList as i32,
-            pose: position(0.0, 0.0, 0.0),
-            thickness: 2.0,
-            scale_invariant: true,
-            points,
-            color: colour((0.6, 0.6, 0.6), 1.0),
-            ..LinePrimitive::default()
+    }
+    graph.lines.push(LinePrimitive {
+        r#type: line_primitive::Type::LineList as i32,
+        pose: position(0.0, 0.0, 0.0),
+        thickness: 2.0,
+        scale_invariant: true,
+        points,
+        color: colour((0.6, 0.6, 0.6), 1.0),
+        ..LinePrimitive::default()
+    });
+    let (lo_x, hi_y) = pos
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(x, y), q| {
+            (x.min(f64::from(q.x)), y.max(f64::from(q.y)))
         });
-        let (lo_x, hi_y) = pos
-            .iter()
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(x, y), q| {
-                (x.min(f64::from(q.x)), y.max(f64::from(q.y)))
-            });
-        let mut legend = entity("legend", log_ns);
-        legend.texts.push(TextPrimitive {
-            pose: position(lo_x, hi_y + 3.0 * node_d, 0.0),
+    let mut legend = entity("legend", log_ns);
+    legend.texts.push(TextPrimitive {
+        pose: position(lo_x, hi_y + 3.0 * node_d, 0.0),
+        billboard: true,
+        font_size: font * 1.2,
+        scale_invariant: false,
+        color: colour((0.1, 0.1, 0.1), 1.0),
+        text: scale.legend(),
+    });
+    [graph, legend]
+}
+
+/// Every node as a sphere coloured by its idleness, with its id and
+/// idleness as text.
+fn node_entity(
+    map: &Map,
+    idleness: &[f64],
+    scale: &IdlenessScale,
+    node_d: f64,
+    log_ns: u64,
+) -> SceneEntity {
+    let pos = map.positions();
+    let font = node_d * 0.9;
+    let mut nodes = entity("nodes", log_ns);
+    for (u, q) in pos.iter().enumerate() {
+        let v = idleness.get(u).copied().unwrap_or(0.0);
+        let (x, y) = (f64::from(q.x), f64::from(q.y));
+        nodes.spheres.push(SpherePrimitive {
+            pose: position(x, y, 0.0),
+            size: Some(Vector3 {
+                x: node_d,
+                y: node_d,
+                z: node_d,
+            }),
+            color: colour(scale.rgb(v), 1.0),
+        });
+        nodes.texts.push(TextPrimitive {
+            pose: position(x, y, node_d),
             billboard: true,
-            font_size: font * 1.2,
+            font_size: font,
             scale_invariant: false,
             color: colour((0.1, 0.1, 0.1), 1.0),
-            text: scale.legend(),
+            text: format!("{u}: {v:.0} s"),
         });
-        update.entities.extend([graph, legend]);
     }
-    if parts.nodes {
-        let mut nodes = entity("nodes", log_ns);
-        for (u, q) in pos.iter().enumerate() {
-            let v = idleness.get(u).copied().unwrap_or(0.0);
-            let (x, y) = (f64::from(q.x), f64::from(q.y));
-            nodes.spheres.push(SpherePrimitive {
-                pose: position(x, y, 0.0),
-                size: Some(Vector3 {
-                    x: node_d,
-                    y: node_d,
-                    z: node_d,
-                }),
-                color: colour(scale.rgb(v), 1.0),
-            });
-            nodes.texts.push(TextPrimitive {
-                pose: position(x, y, node_d),
-                billboard: true,
-                font_size: font,
-                scale_invariant: false,
-                color: colour((0.1, 0.1, 0.1), 1.0),
-                text: format!("{u}: {v:.0} s"),
-            });
-        }
-        update.entities.push(nodes);
-    }
-    for r in view.robots() {
-        let (Some(x), Some(y)) = (r.x_m, r.y_m) else {
-            continue;
-        };
-        let (x, y) = (f64::from(x), f64::from(y));
-        let c = if r.lost { LOST } else { robot_colour(r.id) };
-        let mut e = entity(&format!("robot-{}", r.id), log_ns);
-        let half = f64::from(r.heading_rad) / 2.0;
-        e.arrows.push(ArrowPrimitive {
-            pose: Some(Pose {
-                position: Some(Vector3 { x, y, z: node_d }),
-                orientation: Some(Quaternion {
-                    x: 0.0,
-                    y: 0.0,
-                    z: half.sin(),
-                    w: half.cos(),
-                }),
+    nodes
+}
+
+/// Robot `r` at `(x, y)`: an arrow along its heading, its id, and a line to
+/// its goal (grey and without a goal when lost).
+fn robot_entity(r: &RobotView, x: f32, y: f32, node_d: f64, log_ns: u64) -> SceneEntity {
+    let font = node_d * 0.9;
+    let (x, y) = (f64::from(x), f64::from(y));
+    let c = if r.lost { LOST } else { robot_colour(r.id) };
+    let mut e = entity(&format!("robot-{}", r.id), log_ns);
+    let half = f64::from(r.heading_rad) / 2.0;
+    e.arrows.push(ArrowPrimitive {
+        pose: Some(Pose {
+            position: Some(Vector3 { x, y, z: node_d }),
+            orientation: Some(Quaternion {
+                x: 0.0,
+                y: 0.0,
+                z: half.sin(),
+                w: half.cos(),
             }),
-            shaft_length: node_d * 1.5,
-            shaft_diameter: node_d * 0.35,
-            head_length: node_d * 0.8,
-            head_diameter: node_d * 0.8,
-            color: colour(c, 1.0),
+        }),
+        shaft_length: node_d * 1.5,
+        shaft_diameter: node_d * 0.35,
+        head_length: node_d * 0.8,
+        head_diameter: node_d * 0.8,
+        color: colour(c, 1.0),
+    });
+    e.texts.push(TextPrimitive {
+        pose: position(x, y, 2.5 * node_d),
+        billboard: true,
+        font_size: font * 1.1,
+        scale_invariant: false,
+        color: colour(c, 1.0),
+        text: if r.lost {
+            format!("robot {} (lost)", r.id)
+        } else {
+            format!("robot {}", r.id)
+        },
+    });
+    if let (false, Some(gx), Some(gy)) = (r.lost, r.goal_x_m, r.goal_y_m) {
+        e.lines.push(LinePrimitive {
+            r#type: line_primitive::Type::LineStrip as i32,
+            pose: position(0.0, 0.0, 0.0),
+            thickness: 3.0,
+            scale_invariant: true,
+            points: vec![
+                Point3 { x, y, z: node_d },
+                Point3 {
+                    x: f64::from(gx),
+                    y: f64::from(gy),
+                    z: node_d,
+                },
+            ],
+            color: colour(c, 0.8),
+            ..LinePrimitive::default()
         });
-        e.texts.push(TextPrimitive {
-            pose: position(x, y, 2.5 * node_d),
-            billboard: true,
-            font_size: font * 1.1,
-            scale_invariant: false,
-            color: colour(c, 1.0),
-            text: if r.lost {
-                format!("robot {} (lost)", r.id)
-            } else {
-                format!("robot {}", r.id)
-            },
-        });
-        if let (false, Some(gx), Some(gy)) = (r.lost, r.goal_x_m, r.goal_y_m) {
-            e.lines.push(LinePrimitive {
-                r#type: line_primitive::Type::LineStrip as i32,
-                pose: position(0.0, 0.0, 0.0),
-                thickness: 3.0,
-                scale_invariant: true,
-                points: vec![
-                    Point3 { x, y, z: node_d },
-                    Point3 {
-                        x: f64::from(gx),
-                        y: f64::from(gy),
-                        z: node_d,
-                    },
-                ],
-                color: colour(c, 0.8),
-                ..LinePrimitive::default()
-            });
-        }
-        update.entities.push(e);
     }
-    update
+    e
 }
 
 #[cfg(test)]

@@ -5,6 +5,9 @@
 //! goals, losses, the true last visits) at [`RECORD_PERIOD_S`] of simulated
 //! time. The fast world has no radio frames, so the recording has no raw
 //! frame channels; its log times are simulated nanoseconds.
+//!
+//! It reads the world through a shared reference between steps and must not
+//! change it; a fast run is only recorded, never served live.
 
 use std::path::Path;
 

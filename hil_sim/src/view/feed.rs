@@ -8,6 +8,9 @@
 //!
 //! Owns that thread, its priority and the order of what it applies (inputs
 //! in the order they were queued).
+//!
+//! It must not look inside an input: whether a frame verifies and what it says
+//! are the `Viewer`'s, applied on that thread.
 
 use std::sync::Arc;
 use std::sync::mpsc;

@@ -8,6 +8,10 @@
 //! data and summary sections against theirs), and no
 //! record longer than [`RECORD_LIMIT`] is buffered, so a corrupt length
 //! cannot make the reader allocate without bound.
+//!
+//! It must not write recordings (`sinks` does) nor give a message meaning: the
+//! replay's log reader (`sil::record`) and the snapshot decode what it hands
+//! them.
 
 use std::collections::{BTreeMap, HashMap};
 use std::path::Path;

@@ -2,6 +2,10 @@
 //! snapshot: green at 0 s through yellow to red at the scale's top and above.
 //! A fixed top (not the run's worst) so that colours mean the same seconds in
 //! every frame of a run and between runs.
+//!
+//! It maps seconds to colours only; it must not take its top from a run's
+//! figures: the top is fixed before the run (`--idleness-scale-s`, default
+//! `DEFAULT_SCALE_MAX_S`).
 
 /// Idleness to colour.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -4,6 +4,9 @@
 //! chunk indexes, the defaults of rosbag2's MCAP storage) and the server's
 //! address parsing and channel filter (raw fleet frames stay out of the
 //! live view: Foxglove cannot decode them; recordings keep them).
+//!
+//! It must not make the channels or their messages (those are `channels`'s) nor
+//! read a recording back (`recording` does).
 
 use std::collections::BTreeMap;
 use std::fs::File;

@@ -7,6 +7,10 @@
 //! Owns the drawing and the choice of the moment; the recording is read by
 //! [`super::recording`] and needs nothing beside it (the map travels in the
 //! recording's `magec.map` metadata).
+//!
+//! It must not rebuild the fleet's state from frames: it takes the recorded
+//! idleness and robots documents as they are (the last at or before the
+//! moment), as the view showed them.
 
 use std::error::Error;
 use std::path::Path;

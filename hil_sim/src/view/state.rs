@@ -7,6 +7,9 @@
 //! back). It decodes nothing and publishes nothing: [`super::frames`] feeds it
 //! from fleet frames, the fast world feeds it directly, and
 //! [`super::channels`] turns it into Foxglove messages.
+//!
+//! It must not read a clock of its own: its time is the latest any input
+//! carried, and never goes back.
 
 use firmware_agent::map::Map;
 use proto::{AgentId, NodeId};

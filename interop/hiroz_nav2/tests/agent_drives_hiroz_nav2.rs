@@ -68,9 +68,10 @@ fn hiroz_derives_the_hashes_the_agent_pins() {
     }
 }
 
-/// The agent the project's workspace built: `MAGEC_AGENT_BIN`, else
-/// `firmware-agent` beside this test (one `CARGO_TARGET_DIR` for both
-/// workspaces, as in `.ci/run`), else in the project's `target/debug`.
+/// The agent the project's workspace built: `MAGEC_AGENT_BIN` (as
+/// `.ci/run` gives it), else `firmware-agent` beside this test (one
+/// `CARGO_TARGET_DIR` for both workspaces), else in the project's
+/// `target/debug`.
 fn agent_bin() -> PathBuf {
     if let Some(p) = std::env::var_os("MAGEC_AGENT_BIN") {
         return PathBuf::from(p);

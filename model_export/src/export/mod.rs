@@ -30,6 +30,10 @@
 //! 95.9 %). The small products on raw features (5 node and 2 edge
 //! features, the 15 scores) and the one-column scorer output stay f32 in
 //! the file: a few hundred weights, the most sensitive to rounding.
+//!
+//! Exporting returns the file's bytes and must not write them (the `export`
+//! command does); the file's tensor names and metadata keys come from
+//! `policy::contract`, never spelt here.
 
 pub mod onnx;
 pub mod parity;

@@ -1,6 +1,10 @@
 //! A small ONNX graph writer over tract's protobuf types (`tract_onnx::pb`,
 //! encoded with prost): just what the actor's graph needs, with unique
 //! tensor names handed out as nodes are added.
+//!
+//! It must not know the actor or check the graph: what goes in is `export`'s
+//! (`actor_graph`), and whether a file is acceptable is the runtime's check
+//! (`firmware_agent::policy`).
 
 use prost::Message;
 use tract_onnx::pb;

@@ -1,6 +1,10 @@
 //! Does the exported file compute what training computed? The ONNX actor
 //! run by the onboard runtime (`firmware_agent::policy`, padded plan and
 //! all) against the burn actor, on recorded observations.
+//!
+//! It measures only and must not pass or fail a file: the parity tests hold the
+//! thresholds (`model_export/tests/parity.rs`), and `model-export export`
+//! prints the report.
 
 use std::sync::Arc;
 

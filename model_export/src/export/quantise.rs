@@ -1,6 +1,9 @@
 //! int8 quantisation: weights per output column (symmetric), activations per
 //! tensor (asymmetric uint8) with ranges calibrated by running the f32 graph
 //! (with its probe outputs) through tract on recorded observations.
+//!
+//! It must not record the observations it calibrates on (`record` does) nor
+//! choose which products go int8: `export`'s `quantisable` and graph writer do.
 
 use firmware_agent::map::MAX_DEGREE;
 use firmware_agent::observation::{EDGE_FEATURES, NODE_FEATURES};

@@ -12,6 +12,10 @@
 //!
 //! The actor samples its actions (seeded) so the patrols visit varied
 //! states.
+//!
+//! It only records and stores observations; it must not compute ranges or
+//! agreement from them (`quantise` and `parity` do), and it runs its patrols
+//! through `rollout`, as training does.
 
 use std::path::Path;
 

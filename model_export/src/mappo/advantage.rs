@@ -1,5 +1,8 @@
 //! Advantages with variable time steps, the value normaliser and the
 //! critic's explained variance. Host-side arithmetic in f64: no tensors.
+//!
+//! It must not run the critic or touch the environment: it takes rewards,
+//! durations and values as slices and returns slices, and the learner feeds it.
 
 use serde::{Deserialize, Serialize};
 

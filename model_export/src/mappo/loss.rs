@@ -1,5 +1,8 @@
 //! PPO's losses as tensor functions (tested on hand-computed values), and
 //! gradient clipping by the global norm.
+//!
+//! It holds no state and must not step an optimiser: the learner takes the
+//! losses' gradients, clips them here and applies them.
 
 use burn::module::{Module, ModuleVisitor, Param, ParamId};
 use burn::optim::GradientsParams;

@@ -1,4 +1,7 @@
 //! PPO's hyperparameters: the reference's, and the lean preset.
+//!
+//! It only names and checks the values; it must not read files (the training
+//! configuration and checkpoints carry them) nor use them (the learner does).
 
 use serde::{Deserialize, Serialize};
 

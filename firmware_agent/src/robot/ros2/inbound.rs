@@ -2,6 +2,10 @@
 //! into fixed buffers on a lock-free ring, the attachment and the type hash
 //! checked first, the action server's liveliness followed. Runs on Zenoh's
 //! threads: no blocking, no panics, no allocation.
+//!
+//! It owns the ring and the refusal counters; it must not decode a payload or
+//! act on one: `Ros2Robot::step` drains the ring on the loop's thread, `msgs`
+//! reads and `nav` decides.
 
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::thread::Thread;

@@ -31,11 +31,10 @@ pub mod msgs;
 pub mod nav;
 pub mod pose;
 mod settings;
-mod status;
 pub mod wire;
 
+pub use crate::robot_status::{LinkCounters, Ros2Status};
 pub use settings::{DEFAULT_ROUTER, Ros2Settings, Sensing};
-pub use status::{LinkCounters, Ros2Status};
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -343,7 +342,7 @@ impl Ros2Robot {
             tokens,
             token_keys,
             session: None,
-            status: Ros2Status::new(s.dialect),
+            status: Ros2Status::new(s.dialect.name()),
             logged: [0; 23],
             logged_at: [f64::NEG_INFINITY; 23],
             pose_was_fresh: false,

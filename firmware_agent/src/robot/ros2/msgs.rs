@@ -10,6 +10,10 @@
 //! Units are ROS's own (REP 103: metres, radians, seconds), which are
 //! also the agent's; the only conversion at this edge is the planar pose
 //! (x, y, yaw) to and from a position and a quaternion.
+//!
+//! It only turns messages into bytes and back, in the caller's buffers; it must
+//! not touch Zenoh: keys and attachments are `wire`'s, and what to do on a
+//! reply or a status is `nav`'s.
 
 use super::cdr::{CdrError, CdrReader, CdrWriter};
 

@@ -24,14 +24,18 @@
 //! Times: network timeouts in wall-clock seconds, waits that are about the
 //! robot's motion in fleet seconds (the simulation's clock in the SIL, as
 //! `use_sim_time` is for ROS nodes).
+//!
+//! It owns the goal, its attempts and the counters; it must not read a clock or
+//! touch Zenoh (times come with each call, the transport carries the commands)
+//! nor choose the node: the agent does.
 
 use nalgebra::Point2;
 use proto::NodeId;
 use rand::RngCore;
 use rand_chacha::ChaCha8Rng;
-use serde::Serialize;
 
 use super::msgs::{Uuid, status};
+pub use crate::robot_status::NavCounters;
 
 /// Where to send the robot: a node of the patrol graph, in the map frame.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -110,39 +114,6 @@ pub struct NavLimits {
     pub retry_delay_s: f64,
     /// The agent's arrival tolerance, metres.
     pub tolerance_m: f64,
-}
-
-/// The action client's counters (telemetry; each a named condition).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
-pub struct NavCounters {
-    pub goals_sent: u64,
-    pub goals_accepted: u64,
-    pub goals_succeeded: u64,
-    /// Rejected by the server.
-    pub goals_rejected: u64,
-    /// ABORTED by Nav2 (no path, controller failure, ...).
-    pub goals_aborted: u64,
-    /// CANCELED by someone else than this agent.
-    pub goals_canceled_by_robot: u64,
-    /// Cancelled by this agent (its target changed while the goal ran).
-    pub goals_canceled: u64,
-    /// Given up after every attempt: the agent decided again.
-    pub goals_given_up: u64,
-    /// No send_goal reply within the timeout (no matching server, the
-    /// router down, another type hash).
-    pub no_response: u64,
-    /// The robot stood at its goal longer than the grace without a result:
-    /// taken as arrived.
-    pub results_late: u64,
-    /// A get_result ended without a result (the server or router went).
-    pub results_lost: u64,
-    /// A terminal status was read from the status topic because get_result
-    /// stayed silent.
-    pub results_from_status: u64,
-    /// SUCCEEDED, but the pose stayed away from the goal.
-    pub succeeded_far: u64,
-    /// The action server's token vanished while a goal ran.
-    pub server_lost: u64,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -10,8 +10,12 @@
 //! localiser is used. Stamps are not compared across transforms (no TF
 //! buffer): the latest of each is composed, which at patrol speeds is
 //! within centimetres of a time-exact lookup.
+//!
+//! It owns the latest pose of each source; it must not decode messages (`msgs`
+//! does, and the loop hands it poses with their wall time) nor judge arrival:
+//! the agent does, from the pose.
 
-use serde::Serialize;
+pub use crate::robot_status::PoseSource;
 
 /// A planar pose: metres and radians in the frame it was given in.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -51,17 +55,6 @@ pub fn wrap(a: f64) -> f64 {
     } else {
         t
     }
-}
-
-/// Where the pose came from.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum PoseSource {
-    #[default]
-    None,
-    Tf,
-    AmclPose,
-    Feedback,
 }
 
 /// The frame names (`robot.frames` in the configuration).

@@ -1,5 +1,9 @@
 //! `robot` settings for `"interface": "ros2"` and their checks: every
 //! problem names its field (`robot.namespace`, ...).
+//!
+//! It owns the fields, their defaults and checks; it must not read the
+//! configuration file (the agent's `config` does) nor open a session: `wire`
+//! spells the keys and `Ros2Robot` connects.
 
 use serde::{Deserialize, Serialize};
 

@@ -16,6 +16,10 @@
 //! pinned here for Jazzy; `firmware_agent/tests/ros2_wire.rs` checks each
 //! against the independent computation in `scripts/ros2/oracle.py`. Humble's
 //! rmw_zenoh writes the literal `TypeHashNotSupported`.
+//!
+//! It spells and parses only; it must not open a session or publish
+//! (`Ros2Robot` does, and the SIL's simulated Nav2), and the payloads
+//! themselves are `msgs`'s.
 
 use std::fmt::Write as _;
 

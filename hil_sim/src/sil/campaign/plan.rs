@@ -1,6 +1,10 @@
 //! The campaign's plan: eight faults drawn from the scenario's seed alone
 //! (see the module above for what and when). Owns the drawing and the
 //! plan's text; injects nothing (the harness does).
+//!
+//! It must not depend on a run: the plan is fixed from the seed, the duration
+//! and the fleet size alone, before any agent starts, so `--plan-only` prints
+//! what a run would inject.
 
 use firmware_agent::loss::LossWindow;
 use proto::AgentId;

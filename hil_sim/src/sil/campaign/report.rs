@@ -1,6 +1,9 @@
 //! The campaign's report: what was injected and how the fleet recovered,
 //! as data (JSON) and as text. Owns the types and their text form, not the
 //! measuring ([`super::analysis`]).
+//!
+//! It must not read the run log or the world (every figure arrives measured)
+//! nor write a file: its JSON goes out with the run's `SilOutput`.
 
 use proto::AgentId;
 use serde::Serialize;

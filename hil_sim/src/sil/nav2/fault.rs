@@ -1,5 +1,8 @@
 //! The faults of the simulated Nav2 (`hil-sim sil --nav2-fault`): what each
 //! does is described in the parent module.
+//!
+//! It owns the faults' syntax and which are in force at a time; it must not
+//! apply one: the server's handlers and the parent's step do, from `Active`.
 
 use std::str::FromStr;
 

@@ -1,6 +1,9 @@
 //! The simulated Nav2's action server: the state its queryables and the
 //! harness share, and the `send_goal`, `get_result` and `cancel_goal`
 //! handlers (statuses, preemption, the faults that act on requests).
+//!
+//! It owns the goals and the answers to requests; it must not declare keys or
+//! tokens or publish topics (the parent's `Nav2Sim` does) nor move the robot.
 
 use firmware_agent::robot::ros2::msgs::{self, Time, Uuid, status};
 use firmware_agent::robot::ros2::wire::{Attachment, Dialect};

@@ -3,6 +3,8 @@
 //! the inference copy back into `Learner::step`: see the closing note of
 //! the learning-machinery issue).
 
+use std::path::PathBuf;
+
 use firmware_agent::belief::Belief;
 use firmware_agent::map::shipped;
 use firmware_agent::observation::{Observation, ObservationLimits};

@@ -1,11 +1,54 @@
-//! What the agent's telemetry says about its ROS robot: the counters, each
-//! a named condition (docs/ros2.md, "Telemetry").
+//! What the agent's telemetry says about its ROS robot: where the pose
+//! comes from and the counters, each a named condition (docs/ros2.md,
+//! "Telemetry"). Plain values only: the ROS interface
+//! (`crate::robot::ros2`) counts them, the agent reports them; this module
+//! must depend on neither.
 
 use serde::Serialize;
 
-use super::nav::NavCounters;
-use super::pose::PoseSource;
-use super::wire::Dialect;
+/// Where the pose came from.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PoseSource {
+    #[default]
+    None,
+    Tf,
+    AmclPose,
+    Feedback,
+}
+
+/// The action client's counters (telemetry; each a named condition).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+pub struct NavCounters {
+    pub goals_sent: u64,
+    pub goals_accepted: u64,
+    pub goals_succeeded: u64,
+    /// Rejected by the server.
+    pub goals_rejected: u64,
+    /// ABORTED by Nav2 (no path, controller failure, ...).
+    pub goals_aborted: u64,
+    /// CANCELED by someone else than this agent.
+    pub goals_canceled_by_robot: u64,
+    /// Cancelled by this agent (its target changed while the goal ran).
+    pub goals_canceled: u64,
+    /// Given up after every attempt: the agent decided again.
+    pub goals_given_up: u64,
+    /// No send_goal reply within the timeout (no matching server, the
+    /// router down, another type hash).
+    pub no_response: u64,
+    /// The robot stood at its goal longer than the grace without a result:
+    /// taken as arrived.
+    pub results_late: u64,
+    /// A get_result ended without a result (the server or router went).
+    pub results_lost: u64,
+    /// A terminal status was read from the status topic because get_result
+    /// stayed silent.
+    pub results_from_status: u64,
+    /// SUCCEEDED, but the pose stayed away from the goal.
+    pub succeeded_far: u64,
+    /// The action server's token vanished while a goal ran.
+    pub server_lost: u64,
+}
 
 /// Transport-level counters (each a named fault condition).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
@@ -19,7 +62,7 @@ pub struct LinkCounters {
     pub type_hash_mismatch: u64,
     /// Payloads that are not the CDR of their type.
     pub malformed: u64,
-    /// Payloads over [`super::MAX_PAYLOAD`].
+    /// Payloads over [`crate::robot::ros2::MAX_PAYLOAD`].
     pub oversized: u64,
     /// Inbound samples evicted from a full ring.
     pub ring_overflow: u64,
@@ -49,11 +92,11 @@ pub struct Ros2Status {
 }
 
 impl Ros2Status {
-    /// Nothing counted yet, for a robot on `dialect`.
-    pub fn new(dialect: Dialect) -> Ros2Status {
+    /// Nothing counted yet, for a robot on `dialect` (its name).
+    pub fn new(dialect: &'static str) -> Ros2Status {
         Ros2Status {
             interface: "ros2",
-            dialect: dialect.name(),
+            dialect,
             ..Ros2Status::default()
         }
     }
