@@ -73,6 +73,26 @@ use self::peers::{PeerState, PeerTable, TokenUp};
 use self::sensing::{Onboard, SensedView, Sensing};
 pub use self::setup::{AgentSetup, ClockSource, RobotMode, SetupError};
 
+/// What the robot perceives at `$now` (a [`SensedView`]), borrowing only
+/// the agent's fields it reads: a method would borrow the whole agent, and
+/// the strategy is borrowed mutably while a view lives.
+macro_rules! sensed_view {
+    ($agent:expr, $now:expr) => {
+        SensedView {
+            map: &$agent.map,
+            sensing: &$agent.sensing,
+            me: $agent.id,
+            pose: $agent.pose,
+            radius: $agent.obs_radius_m,
+            onboard: $agent.robot.onboard_perception.then_some(Onboard {
+                belief: &$agent.belief,
+                peers: &$agent.peers,
+                now: $now,
+            }),
+        }
+    };
+}
+
 /// How long after a decision the strategy is told that the messages it set
 /// off have settled ([`Strategy::on_settled`]): over a real link there is no
 /// moment when nothing is in flight, so the agent allows this much fleet time
@@ -663,7 +683,7 @@ impl Agent {
             self.belief.record_visit(node, now);
         }
         if self.fuse_perception {
-            let view = self.view(now);
+            let view = sensed_view!(self, self.now());
             let mut seen: heapless::Vec<(NodeId, f64), MAX_SEEN_NODES> = heapless::Vec::new();
             view.visible_nodes(&mut |u, t| {
                 let _ = seen.push((u, t));
@@ -672,20 +692,7 @@ impl Agent {
                 self.belief.record_visit(u, t.min(now + CLOCK_SKEW_S));
             }
         }
-        // Field by field (not `self.view`): the strategy is borrowed
-        // mutably below while the view is alive.
-        let view = SensedView {
-            map: &self.map,
-            sensing: &self.sensing,
-            me: self.id,
-            pose: self.pose,
-            radius: self.obs_radius_m,
-            onboard: self.robot.onboard_perception.then_some(Onboard {
-                belief: &self.belief,
-                peers: &self.peers,
-                now: self.now(),
-            }),
-        };
+        let view = sensed_view!(self, self.now());
         let ctx = Context {
             map: &self.map,
             now,
@@ -749,22 +756,6 @@ impl Agent {
             self.belief_changed_at = now;
         }
         fits
-    }
-
-    /// What the robot perceives at `now`.
-    fn view(&self, now: f64) -> SensedView<'_> {
-        SensedView {
-            map: &self.map,
-            sensing: &self.sensing,
-            me: self.id,
-            pose: self.pose,
-            radius: self.obs_radius_m,
-            onboard: self.robot.onboard_perception.then_some(Onboard {
-                belief: &self.belief,
-                peers: &self.peers,
-                now,
-            }),
-        }
     }
 
     fn close_to(&self, p: Point2<f32>, node: NodeId) -> bool {

@@ -54,6 +54,14 @@ pub(crate) fn save_module<M: Module + ModuleSnapshot>(
         })
 }
 
+/// The bytes of the file at `path`; an error names it.
+pub(crate) fn read_file(path: &Path) -> Result<Vec<u8>, CheckpointError> {
+    std::fs::read(path).map_err(|source| CheckpointError::Io {
+        path: path.to_path_buf(),
+        source,
+    })
+}
+
 /// A checkpoint file read into memory, its header checked.
 pub(crate) struct Checkpoint {
     path: PathBuf,
@@ -66,10 +74,7 @@ impl Checkpoint {
     /// is JSON, that every tensor is F32 with its data inside the file, and
     /// that the observation version matches.
     pub(crate) fn read(path: &Path) -> Result<Checkpoint, CheckpointError> {
-        let bytes = std::fs::read(path).map_err(|source| CheckpointError::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
+        let bytes = read_file(path)?;
         let bad = |problem: String| CheckpointError::Format {
             path: path.to_path_buf(),
             problem,

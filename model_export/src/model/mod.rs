@@ -82,7 +82,8 @@ mod nets;
 mod tests;
 
 pub(crate) use self::checkpoint::{
-    ACTOR_KEY, CRITIC_KEY, Checkpoint, KIND_KEY, KIND_LEARNER, STATE_DIM_KEY, save_module, to_json,
+    ACTOR_KEY, CRITIC_KEY, Checkpoint, KIND_KEY, KIND_LEARNER, STATE_DIM_KEY, read_file,
+    save_module, to_json,
 };
 pub use self::config::{ActorConfig, CriticConfig, DEFAULT_SEED, LAYER_NORM_EPSILON, Preset};
 pub use self::error::{BatchError, CheckpointError};

@@ -14,7 +14,7 @@ use crate::mappo::advantage::ValueNorm;
 use crate::mappo::ppo::PpoConfig;
 use crate::model::{
     ACTOR_KEY, CRITIC_KEY, Checkpoint, CheckpointError, KIND_KEY, KIND_LEARNER, Networks,
-    STATE_DIM_KEY, save_module, to_json,
+    STATE_DIM_KEY, read_file, save_module, to_json,
 };
 
 impl Learner {
@@ -141,10 +141,7 @@ impl OptimiserState {
     }
 
     fn read(path: &Path) -> Result<OptimiserState, CheckpointError> {
-        let bytes = std::fs::read(path).map_err(|source| CheckpointError::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
+        let bytes = read_file(path)?;
         let bad = |problem: String| CheckpointError::Format {
             path: path.to_path_buf(),
             problem,
