@@ -7,9 +7,10 @@
 
 use std::time::Duration;
 
+use firmware_agent::agent::RobotMode;
 use firmware_agent::config::{AgentConfig, ConfigError};
+use firmware_agent::robot::RobotSettings;
 use firmware_agent::robot::ros2::{Ros2Robot, Ros2Settings, wire};
-use firmware_agent::robot::{RobotMode, RobotSettings};
 use zenoh::Wait;
 
 const ROS2_MD: &str = include_str!("../../docs/ros2.md");

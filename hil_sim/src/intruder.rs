@@ -248,14 +248,15 @@ impl Attacker<'_> {
     fn round(&mut self, now: f64, pool: &VecDeque<(String, Vec<u8>)>) {
         self.report.rounds += 1;
         let victim = (self.report.rounds as usize) % self.cfg.agents;
+        // The encoding buffer is taken out while a frame in it is published.
+        let mut buf = std::mem::take(&mut self.buf);
         for (key, msg) in self.forgeries(victim as AgentId, now) {
-            let Ok(frame) = proto::encode(&msg, &self.forger, &mut self.buf) else {
-                continue;
-            };
-            let frame = frame.to_vec();
-            self.put(key, &frame);
-            self.report.forged += 1;
+            if let Ok(frame) = proto::encode(&msg, &self.forger, &mut buf) {
+                self.put(key, frame);
+                self.report.forged += 1;
+            }
         }
+        self.buf = buf;
         // Replays of genuine frames, as captured.
         for _ in 0..pool.len().min(self.cfg.agents) {
             let (key, bytes) = &pool[self.rng.random_range(0..pool.len())];

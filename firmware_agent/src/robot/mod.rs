@@ -26,7 +26,7 @@ pub mod ros2;
 
 use serde::{Deserialize, Serialize};
 
-pub use crate::agent::RobotMode;
+use crate::agent::RobotMode;
 use crate::agent::{Agent, Notice};
 
 /// `robot` in the agent's configuration: `{"interface": "magec"}` (the

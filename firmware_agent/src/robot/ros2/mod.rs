@@ -33,7 +33,7 @@ pub mod pose;
 mod settings;
 pub mod wire;
 
-pub use crate::robot_status::{LinkCounters, Ros2Status};
+use crate::robot_status::{PoseSource, Ros2Status};
 pub use settings::{DEFAULT_ROUTER, Ros2Settings, Sensing};
 
 use std::sync::Arc;
@@ -54,7 +54,7 @@ use zenoh::query::{ConsolidationMode, Querier, QueryTarget, Reply};
 use self::inbound::{Inbound, Kind, Shared, Stream, bump};
 use self::msgs::{Quat, Stamped, Time};
 use self::nav::{Command, Event, NavClient, Target};
-use self::pose::{Pose2, PoseEstimator, PoseSource};
+use self::pose::{Pose2, PoseEstimator};
 use self::wire::{Attachment, Dialect, EntityKind, Qos, RosType};
 use super::{Robot, RobotError};
 use crate::agent::{Agent, Notice};

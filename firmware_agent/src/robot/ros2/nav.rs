@@ -35,7 +35,7 @@ use rand::RngCore;
 use rand_chacha::ChaCha8Rng;
 
 use super::msgs::{Uuid, status};
-pub use crate::robot_status::NavCounters;
+use crate::robot_status::NavCounters;
 
 /// Where to send the robot: a node of the patrol graph, in the map frame.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -15,7 +15,7 @@
 //! does, and the loop hands it poses with their wall time) nor judge arrival:
 //! the agent does, from the pose.
 
-pub use crate::robot_status::PoseSource;
+use crate::robot_status::PoseSource;
 
 /// A planar pose: metres and radians in the frame it was given in.
 #[derive(Clone, Copy, Debug, PartialEq)]
