@@ -6,9 +6,12 @@
 //! otherwise, and nothing here tells it.
 //!
 //! Before criterion runs, `main` prints what criterion does not: file sizes,
-//! load-and-optimise time (median of 5 `Model::load`s) and the latency
+//! load-and-optimise time (median of 5 `Model::load`s), the latency
 //! distribution of single decisions (median and p99 of 5,000, each timed
-//! on its own, since a tail is what a control loop feels).
+//! on its own, since a tail is what a control loop feels), the multiply-adds
+//! of one decision (tract's count) and the rate they run at against tract's
+//! rate on one large product here, and where tract's time goes
+//! (`Policy::profile`, by operator and by node).
 //!
 //! `cargo bench -p firmware_agent --bench decision` (add `-- --quick` for a
 //! short criterion run).
@@ -34,6 +37,8 @@ const AGENTS: usize = 6;
 const STATES: usize = 50;
 const LOADS: usize = 5;
 const TIMED: usize = 5_000;
+/// Side of the square product behind tract's peak rate.
+const PEAK_SIZE: usize = 256;
 
 const MODELS: [(&str, &str); 2] = [
     (
@@ -148,7 +153,7 @@ struct Setup {
 
 /// Prints sizes, load times and latency quantiles on `map_name`; returns
 /// what criterion measures next.
-fn report(map_name: &str) -> Setup {
+fn report(map_name: &str, peak: f64) -> Setup {
     let map = shipped(map_name).expect("a shipped map");
     let capacity = Capacity::for_map(&map, AGENTS);
     let states = states(&map);
@@ -234,6 +239,15 @@ fn report(map_name: &str) -> Setup {
             micros(mean),
             micros(times[TIMED - 1]),
         );
+        let multiply_adds = print_profile(name, &map, &states, &mut obs, &mut policy);
+        let rate = multiply_adds as f64 / quantile(&times, 0.5).as_secs_f64();
+        println!(
+            "  {name:>4}: {:.2} G multiply-adds/s at the median decision: {:.1} % of tract's f32 \
+             peak here ({:.1} G/s, one {PEAK_SIZE}³ product)",
+            rate / 1e9,
+            100.0 * rate / peak,
+            peak / 1e9,
+        );
         policies.push((name, policy));
     }
     Setup {
@@ -244,14 +258,110 @@ fn report(map_name: &str) -> Setup {
     }
 }
 
+/// Runs of each state, timed node by node, behind the profile.
+const PROFILED: usize = 20;
+
+/// Where tract's time goes: the mean time per decision of each operator
+/// kind, and of the costliest nodes, over `PROFILED` passes of every state.
+/// (Timing each node adds its own overhead, so the total is above the
+/// decision's median.) Returns the plan's multiply-adds per decision.
+fn print_profile(
+    name: &str,
+    map: &Map,
+    states: &[State],
+    obs: &mut Observation,
+    policy: &mut Policy,
+) -> u64 {
+    let mut by_node: Vec<(String, String, Duration)> = Vec::new();
+    let mut multiply_adds = 0;
+    let runs = PROFILED * states.len();
+    for s in states.iter().cycle().take(runs) {
+        obs.build(map, &s.belief, s.now, s.node, &s.observable, &s.peers)
+            .expect("observation builds");
+        let times = policy.profile(&obs.view()).expect("profiled pass");
+        if by_node.is_empty() {
+            by_node = times
+                .iter()
+                .map(|t| (t.name.clone(), t.op.clone(), Duration::ZERO))
+                .collect();
+            multiply_adds = times.iter().map(|t| t.multiply_adds).sum();
+        }
+        for (slot, t) in by_node.iter_mut().zip(&times) {
+            slot.2 += t.time;
+        }
+    }
+    let per_run = |d: Duration| micros(d) / runs as f64;
+    let total: Duration = by_node.iter().map(|n| n.2).sum();
+    let mut by_op: Vec<(String, usize, Duration)> = Vec::new();
+    for (_, op, time) in &by_node {
+        match by_op.iter_mut().find(|(o, _, _)| o == op) {
+            Some(slot) => {
+                slot.1 += 1;
+                slot.2 += *time;
+            }
+            None => by_op.push((op.clone(), 1, *time)),
+        }
+    }
+    by_op.sort_by_key(|o| std::cmp::Reverse(o.2));
+    println!(
+        "  {name:>4}: profile, {} nodes, {multiply_adds} multiply-adds (tract's count), \
+         {:.1} µs per decision summed over nodes; by operator:",
+        by_node.len(),
+        per_run(total)
+    );
+    for (op, count, time) in by_op.iter().take(8) {
+        println!("        {:>7.1} µs  {count:>3} × {op}", per_run(*time));
+    }
+    by_node.sort_by_key(|n| std::cmp::Reverse(n.2));
+    println!("        costliest nodes:");
+    for (node, op, time) in by_node.iter().take(6) {
+        println!("        {:>7.1} µs  {op} {node}", per_run(*time));
+    }
+    multiply_adds
+}
+
+/// tract's rate on one large f32 product (`PEAK_SIZE`³, one thread): the
+/// most this machine gives through tract's kernels, in multiply-adds per
+/// second, against which a decision's rate is read.
+fn tract_peak() -> f64 {
+    use tract_onnx::prelude::*;
+    use tract_onnx::tract_core::ops::einsum::EinSum;
+    let plan = (|| -> TractResult<_> {
+        let mut m = TypedModel::default();
+        let a = m.add_source("a", f32::fact([PEAK_SIZE, PEAK_SIZE]))?;
+        let b = m.add_const("b", Tensor::zero::<f32>(&[PEAK_SIZE, PEAK_SIZE])?)?;
+        let c = m.wire_node(
+            "product",
+            EinSum::new("mk,kn->mn".parse()?, f32::datum_type()),
+            &[a, b],
+        )?;
+        m.select_output_outlets(&c)?;
+        m.into_optimized()?.into_runnable()
+    })()
+    .expect("tract builds a product");
+    let input: TValue = Tensor::zero::<f32>(&[PEAK_SIZE, PEAK_SIZE]).unwrap().into();
+    let mut state = TypedSimpleState::new(&plan).expect("state");
+    let run = |state: &mut TypedSimpleState| {
+        let start = Instant::now();
+        black_box(state.run(tvec![input.clone()]).expect("product runs"));
+        start.elapsed()
+    };
+    for _ in 0..5 {
+        run(&mut state);
+    }
+    let time = median((0..31).map(|_| run(&mut state)).collect());
+    (PEAK_SIZE as f64).powi(3) / time.as_secs_f64()
+}
+
 fn main() {
-    report("lattice-200");
+    let peak = tract_peak();
+    report("lattice-200", peak);
     let Setup {
         map,
         states,
         mut obs,
         policies,
-    } = report("cumberland");
+    } = report("cumberland", peak);
     let mut c = Criterion::default().configure_from_args();
     let mut group = c.benchmark_group(format!("decision/cumberland-{AGENTS}"));
     for (name, mut policy) in policies {

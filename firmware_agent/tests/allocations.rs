@@ -5,9 +5,12 @@
 //! A counting global allocator tallies, per thread, the allocations made
 //! while a closure runs. The test asserts that `Observation::build` and
 //! `Policy::set_inputs` (run right after a decision, when tract must have let
-//! go of the inputs, or they would be copied) make none, and prints the count
-//! per `Policy::decide` (our input filling plus tract's run), with the sizes
-//! of its first allocations so a clone of an input tensor would stand out.
+//! go of the inputs, or they would be copied) make none, and that the count
+//! per `Policy::decide` (our input filling plus tract's run) is tract's
+//! floor: the same at every decision and at most two per node of the plan
+//! (tract 0.23 gives each node's output a fresh tensor at every run). It
+//! prints that count with the sizes of its first allocations, so a clone of
+//! an input tensor would stand out.
 //! To see the numbers:
 //!
 //! ```text
@@ -150,6 +153,23 @@ fn measure(file: &str, label: &str) -> usize {
     let counts: Vec<usize> = decides.iter().map(|t| t.allocs).collect();
     let bytes: Vec<usize> = decides.iter().map(|t| t.bytes).collect();
     let (lo, hi) = (counts.iter().min().unwrap(), counts.iter().max().unwrap());
+    // tract's floor: its plan gives every node's output a fresh tensor at
+    // every run (no arena on the CPU in tract 0.23), so the count is a
+    // property of the plan, the same at every decision, and about one or
+    // two per node (the buffer, and for some operators a shape or scratch).
+    let nodes = policy.profile(&obs.view()).unwrap().len();
+    assert_eq!(
+        lo, hi,
+        "{label}: the allocations per decision vary ({lo}..={hi}): something beside tract's \
+         per-node outputs allocates"
+    );
+    assert!(
+        *hi <= 2 * nodes,
+        "{label}: {hi} allocations per decision for a plan of {nodes} nodes (more than 2 a node)"
+    );
+    println!(
+        "{label}: the plan runs {nodes} nodes: {hi} allocations per decision is tract's floor"
+    );
     println!(
         "{label}: Observation::build: 0 allocations in {DECISIONS} builds; Policy::decide: \
          {:.1} allocations ({lo}..={hi}), {:.0} bytes per decision on average",

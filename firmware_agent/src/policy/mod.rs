@@ -12,6 +12,7 @@
 
 mod check;
 mod model;
+mod profile;
 
 pub mod contract;
 
@@ -22,6 +23,7 @@ use rand_chacha::ChaCha8Rng;
 use tract_onnx::prelude::*;
 
 pub use model::{MAX_MODEL_BYTES, Model, ModelInfo, Precision};
+pub use profile::NodeTime;
 
 use crate::map::{MAX_DEGREE, Map};
 use crate::observation::{EDGE_FEATURES, NODE_FEATURES, Observation};
@@ -324,6 +326,20 @@ impl Policy {
 
     /// One pass of the plan; copies the probabilities out.
     fn run(&mut self) -> Result<(), PolicyError> {
+        self.run_with(tract_onnx::tract_core::plan::eval)
+    }
+
+    /// [`run`](Policy::run) with `eval` evaluating each node (tract's own,
+    /// or a wrapper of it: [`profile`](Policy::profile)).
+    fn run_with<E>(&mut self, eval: E) -> Result<(), PolicyError>
+    where
+        E: for<'a, 'b, 'c> FnMut(
+            &'a tract_onnx::tract_core::plan::EvalContext<'a>,
+            Option<&'b mut (dyn tract_onnx::tract_core::ops::OpState + 'static)>,
+            &'c TypedNode,
+            TVec<TValue>,
+        ) -> TractResult<TVec<TValue>>,
+    {
         let run_err = |e: TractError| PolicyError::Run(format!("{e:#}"));
         for (k, t) in self.inputs.iter().enumerate() {
             self.state
@@ -335,7 +351,7 @@ impl Policy {
         // error, and MAGEC falls back for the decision).
         let (state, probabilities) = (&mut self.state, &mut self.probabilities);
         let result = guarded(|| {
-            state.exec()?;
+            state.exec_plan_with_eval(eval)?;
             let out = state.output(0)?;
             let view = out.try_as_plain_ram()?;
             let p = view.as_slice::<f32>()?;

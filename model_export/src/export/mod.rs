@@ -4,9 +4,10 @@
 //! (`firmware_agent::policy::contract`).
 //!
 //! The graph computes exactly [`Actor::forward`] followed by a softmax:
-//! per message-passing layer `ReLU(h·W_r + b + T·(Gather(h·W_node, source) +
-//! f_e·W_edge))`, `T` the `[N, E]` target incidence matrix (the sum over
-//! incoming edges that training does with a scatter-add); the layers'
+//! per message-passing layer `ReLU([h | T·f]·[W_r; W_edge] + b +
+//! T·Gather(h·W_node, source))`, `T` the `[N, E]` target incidence matrix
+//! (the sum over incoming edges that training does with a scatter-add) and
+//! `f` the edge features (see `Writer::message_passing`); the layers'
 //! outputs at the action rows, concatenated and projected (JK); the scorer
 //! MLP; the masked scores through the selector's Linear → ReLU →
 //! `LayerNormalization` blocks; the head; masked slots set to
@@ -49,7 +50,7 @@ use firmware_agent::policy::contract;
 use tract_onnx::pb;
 use tract_onnx::pb::tensor_proto::DataType;
 
-use crate::model::{Actor, ActorConfig, LAYER_NORM_EPSILON, MASKED_LOGIT};
+use crate::model::{Actor, ActorConfig, LAYER_NORM_EPSILON, MASKED_LOGIT, SageLayer};
 use onnx::{Attr, Dim, Graph};
 pub use quantise::{ActivationRange, Calibration};
 
@@ -121,39 +122,7 @@ pub fn actor_graph(
     let rows = w.g.input(names[4], DataType::Int64, &[g, slots]);
     let mask = w.g.input(names[5], DataType::Bool, &[g, slots]);
 
-    // Message passing. The sum of each node's incoming messages is a
-    // product with the target incidence matrix `[N, E]` (1 where edge e ends
-    // at node i), built once: tract's ScatterElements walks the messages one
-    // element at a time with dynamic indices, which dominated the decision
-    // time on Cumberland.
-    let zero = w.g.i64s("c", &[], &[0]);
-    let one = w.g.i64s("c", &[], &[1]);
-    let axis0 = w.g.i64s("c", &[1], &[0]);
-    let axis1 = w.g.i64s("c", &[1], &[1]);
-    let shape = w.g.op("Shape", &[&nf], &[]);
-    let n_rows = w.g.op("Gather", &[&shape, &zero], &[Attr::Int("axis", 0)]);
-    let row_ids = w.g.op("Range", &[&zero, &n_rows, &one], &[]);
-    let row_col = w.g.op("Unsqueeze", &[&row_ids, &axis1], &[]);
-    let target_row = w.g.op("Unsqueeze", &[&target, &axis0], &[]);
-    let ends_here = w.g.op("Equal", &[&row_col, &target_row], &[]);
-    let incidence = w.g.op(
-        "Cast",
-        &[&ends_here],
-        &[Attr::Int("to", DataType::Float as i64)],
-    );
-    let mut h = nf;
-    let mut layer_outputs = Vec::with_capacity(actor.layers.len());
-    for layer in &actor.layers {
-        let root = w.linear(&h, &layer.lin_root, Stage::Scorer)?;
-        let node = w.linear(&h, &layer.lin_node, Stage::Scorer)?;
-        let from_source = w.g.op("Gather", &[&node, &source], &[Attr::Int("axis", 0)]);
-        let edge = w.linear(&ef, &layer.lin_edge, Stage::Scorer)?;
-        let messages = w.g.op("Add", &[&from_source, &edge], &[]);
-        let incoming = w.g.op("MatMul", &[&incidence, &messages], &[]);
-        let summed = w.g.op("Add", &[&root, &incoming], &[]);
-        h = w.g.op("Relu", &[&summed], &[]);
-        layer_outputs.push(h.clone());
-    }
+    let layer_outputs = w.message_passing(actor, &nf, &ef, &source, &target)?;
 
     // Jumping knowledge at the action rows (row-wise, so gather first).
     let flat = w.g.i64s("shape", &[1], &[-1]);
@@ -250,12 +219,102 @@ struct Writer<'a> {
 }
 
 impl Writer<'_> {
+    /// The message-passing layers' outputs, `[N, hidden]` each.
+    ///
+    /// The sum of each node's incoming messages is a product with the
+    /// target incidence matrix `T`, `[N, E]` (1 where edge e ends at node i),
+    /// built once per decision: tract's `ScatterElements` walks the messages
+    /// one element at a time with dynamic indices, and its summing
+    /// `ScatterND` costs about 0.5 µs per edge (measured: 4 × the product on
+    /// Cumberland). A layer's incoming sum `T·(Gather(h·W_node, source) +
+    /// f·W_edge)` is `T·Gather(h·W_node, source) + (T·f)·W_edge`: the edge
+    /// features are summed per node once (`tf`, `[N, EDGE_FEATURES]`) and
+    /// their product joins the root's, `[h | tf]·[W_root; W_edge]`, so no
+    /// layer multiplies every edge by a two-row weight (that product took
+    /// 30 µs a layer of the 340 µs the plan's nodes took on Cumberland:
+    /// the `decision` bench's profile, 2026-12-20).
+    fn message_passing(
+        &mut self,
+        actor: &Actor,
+        nf: &str,
+        ef: &str,
+        source: &str,
+        target: &str,
+    ) -> Result<Vec<String>, ExportError> {
+        let zero = self.g.i64s("c", &[], &[0]);
+        let one = self.g.i64s("c", &[], &[1]);
+        let axis0 = self.g.i64s("c", &[1], &[0]);
+        let axis1 = self.g.i64s("c", &[1], &[1]);
+        let shape = self.g.op("Shape", &[nf], &[]);
+        let n_rows = self
+            .g
+            .op("Gather", &[&shape, &zero], &[Attr::Int("axis", 0)]);
+        let row_ids = self.g.op("Range", &[&zero, &n_rows, &one], &[]);
+        let row_col = self.g.op("Unsqueeze", &[&row_ids, &axis1], &[]);
+        let target_row = self.g.op("Unsqueeze", &[target, &axis0], &[]);
+        let ends_here = self.g.op("Equal", &[&row_col, &target_row], &[]);
+        let incidence = self.g.op(
+            "Cast",
+            &[&ends_here],
+            &[Attr::Int("to", DataType::Float as i64)],
+        );
+        let tf = self.g.op("MatMul", &[&incidence, ef], &[]);
+        let mut h = nf.to_string();
+        let mut outputs = Vec::with_capacity(actor.layers.len());
+        for layer in &actor.layers {
+            let with_edges = self.g.op("Concat", &[&h, &tf], &[Attr::Int("axis", 1)]);
+            let root = self.root_product(&with_edges, layer)?;
+            let node = self.linear(&h, &layer.lin_node, Stage::Scorer)?;
+            let messages = self
+                .g
+                .op("Gather", &[&node, source], &[Attr::Int("axis", 0)]);
+            let incoming = self.g.op("MatMul", &[&incidence, &messages], &[]);
+            let summed = self.g.op("Add", &[&root, &incoming], &[]);
+            h = self.g.op("Relu", &[&summed], &[]);
+            outputs.push(h.clone());
+        }
+        Ok(outputs)
+    }
+
+    /// `[h | tf]·[W_root; W_edge] + b`: the root's weight as stored for
+    /// an f32 product ([`stored_weight`](Writer::stored_weight)), the edge
+    /// rows in f32 (two rows on raw features, the most sensitive to
+    /// rounding; see the module documentation).
+    fn root_product(&mut self, x: &str, layer: &SageLayer) -> Result<String, ExportError> {
+        let [k, n] = layer.lin_root.weight.val().dims();
+        let root = host(&layer.lin_root.weight)?;
+        let edge = host(&layer.lin_edge.weight)?;
+        let weight = match self.mode {
+            Mode::Int8(_) if quantisable(k, n) => {
+                let r = self.stored_weight(&root, k, n);
+                let e = self.g.f32s("w", &[EDGE_FEATURES, n], &edge);
+                self.g.op("Concat", &[&r, &e], &[Attr::Int("axis", 0)])
+            }
+            _ => {
+                let both: Vec<f32> = root.iter().chain(&edge).copied().collect();
+                self.g.f32s("weight", &[k + EDGE_FEATURES, n], &both)
+            }
+        };
+        let product = self.g.op("MatMul", &[x, &weight], &[]);
+        self.plus_bias(product, &layer.lin_root)
+    }
+
+    /// `product + b`, `b` the bias of `lin` (f32), if it has one.
+    fn plus_bias(&mut self, product: String, lin: &Linear) -> Result<String, ExportError> {
+        Ok(match lin.bias.as_ref().map(host).transpose()? {
+            Some(b) => {
+                let b = self.g.f32s("b", &[b.len()], &b);
+                self.g.op("Add", &[&product, &b], &[])
+            }
+            None => product,
+        })
+    }
+
     /// `x · W (+ b)`: in int8 when writing int8, the product is large
     /// enough and it belongs to the selector's stage.
     fn linear(&mut self, x: &str, lin: &Linear, stage: Stage) -> Result<String, ExportError> {
         let [k, n] = lin.weight.val().dims();
         let weight = host(&lin.weight)?;
-        let bias = lin.bias.as_ref().map(host).transpose()?;
         let int8 = stage == Stage::Selector && quantisable(k, n);
         let product = match self.mode {
             Mode::Int8(calibration) if int8 => {
@@ -281,13 +340,7 @@ impl Writer<'_> {
                 self.g.op("MatMul", &[x, &w], &[])
             }
         };
-        Ok(match bias {
-            Some(b) => {
-                let b = self.g.f32s("b", &[n], &b);
-                self.g.op("Add", &[&product, &b], &[])
-            }
-            None => product,
-        })
+        self.plus_bias(product, lin)
     }
 
     /// A weight for an f32 product: int8 in the file when writing int8
