@@ -278,7 +278,7 @@ fn print_profile(
     for s in states.iter().cycle().take(runs) {
         obs.build(map, &s.belief, s.now, s.node, &s.observable, &s.peers)
             .expect("observation builds");
-        let times = policy.profile(&obs.view()).expect("profiled pass");
+        let times = policy.profile(&obs.view()).expect("profiled pass").nodes;
         if by_node.is_empty() {
             by_node = times
                 .iter()

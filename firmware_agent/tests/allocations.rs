@@ -157,7 +157,7 @@ fn measure(file: &str, label: &str) -> usize {
     // every run (no arena on the CPU in tract 0.23), so the count is a
     // property of the plan, the same at every decision, and about one or
     // two per node (the buffer, and for some operators a shape or scratch).
-    let nodes = policy.profile(&obs.view()).unwrap().len();
+    let nodes = policy.profile(&obs.view()).unwrap().nodes.len();
     assert_eq!(
         lo, hi,
         "{label}: the allocations per decision vary ({lo}..={hi}): something beside tract's \

@@ -300,3 +300,41 @@ fn f32_and_int8_mostly_agree() {
     println!("f32 and int8 agree on {agree} of {total} greedy decisions");
     assert!(agree * 100 >= total * 95, "only {agree} of {total} agree");
 }
+
+/// The profile runs the same plan: the probabilities its pass computes are
+/// the decision's, bit for bit, and it names every node with tract's count of
+/// its multiply-adds (the products have some, the plan as a whole the
+/// actor's share of them).
+#[test]
+fn the_profile_computes_what_a_decision_does() {
+    for precision in [Precision::F32, Precision::Int8] {
+        let mut policy = Policy::new(model(precision), Selection::Greedy).unwrap();
+        let mut world = World::new(cumberland(), 9);
+        let mut obs = observation();
+        for _ in 0..20 {
+            world.step();
+            world.build(&mut obs);
+            let decided = *policy.probabilities(&obs.view()).unwrap();
+            let profile = policy.profile(&obs.view()).unwrap();
+            assert_eq!(
+                decided.map(f32::to_bits),
+                profile.probabilities.map(f32::to_bits)
+            );
+            let nodes = profile.nodes;
+            assert!(nodes.iter().all(|n| !n.name.is_empty() && !n.op.is_empty()));
+            let products: Vec<_> = nodes.iter().filter(|n| n.op == "OptMatMul").collect();
+            assert!(
+                !products.is_empty(),
+                "{precision:?}: no product in the plan"
+            );
+            assert!(products.iter().all(|n| n.multiply_adds > 0));
+            // Three message-passing layers over 148 edges of 32 columns
+            // alone are 3 · 47 · 148 · 32 multiply-adds.
+            let total: u64 = nodes.iter().map(|n| n.multiply_adds).sum();
+            assert!(
+                total >= 3 * 47 * 148 * 32,
+                "{precision:?}: {total} multiply-adds"
+            );
+        }
+    }
+}

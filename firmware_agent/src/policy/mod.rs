@@ -23,7 +23,7 @@ use rand_chacha::ChaCha8Rng;
 use tract_onnx::prelude::*;
 
 pub use model::{MAX_MODEL_BYTES, Model, ModelInfo, Precision};
-pub use profile::NodeTime;
+pub use profile::{NodeTime, Profile};
 
 use crate::map::{MAX_DEGREE, Map};
 use crate::observation::{EDGE_FEATURES, NODE_FEATURES, Observation};

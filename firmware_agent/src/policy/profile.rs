@@ -13,6 +13,7 @@ use tract_onnx::tract_core::ops::Cost;
 use tract_onnx::tract_core::plan::eval;
 
 use super::{ObservationView, Policy, PolicyError};
+use crate::map::MAX_DEGREE;
 
 /// One node of the optimised plan and the time its evaluation took.
 #[derive(Clone, Debug)]
@@ -28,11 +29,17 @@ pub struct NodeTime {
     pub time: Duration,
 }
 
+/// One profiled pass: its nodes in the order tract ran them, and the
+/// action probabilities the pass computed.
+#[derive(Clone, Debug)]
+pub struct Profile {
+    pub nodes: Vec<NodeTime>,
+    pub probabilities: [f32; MAX_DEGREE],
+}
+
 impl Policy {
-    /// One decision's pass on `obs`, every node timed, in the order tract
-    /// ran them. The probabilities it computes are kept, as after
-    /// [`probabilities`](Policy::probabilities).
-    pub fn profile(&mut self, obs: &ObservationView) -> Result<Vec<NodeTime>, PolicyError> {
+    /// One decision's pass on `obs`, every node timed.
+    pub fn profile(&mut self, obs: &ObservationView) -> Result<Profile, PolicyError> {
         self.set_inputs(obs)?;
         let mut times: Vec<(usize, Duration)> = Vec::new();
         self.run_with(|ctx, state, node, inputs| {
@@ -42,7 +49,7 @@ impl Policy {
             out
         })?;
         let model = self.model.plan.model();
-        times
+        let nodes = times
             .into_iter()
             .map(|(id, time)| {
                 let node = model.node(id);
@@ -53,7 +60,11 @@ impl Policy {
                     time,
                 })
             })
-            .collect()
+            .collect::<Result<_, PolicyError>>()?;
+        Ok(Profile {
+            nodes,
+            probabilities: self.probabilities,
+        })
     }
 }
 
