@@ -612,12 +612,16 @@ mod tests {
     #[test]
     fn weights_match_their_dimensions() {
         let mut m = shipped("magec-lean");
-        let name = nodes(&mut m)
+        // The first product on a weight (the first of all multiplies the
+        // incidence matrix by the edge features, two computed tensors).
+        let g = m.graph.as_ref().unwrap();
+        let name = g
+            .node
             .iter()
-            .find(|n| n.op_type == "MatMul")
-            .unwrap()
-            .input[1]
-            .clone();
+            .filter(|n| n.op_type == "MatMul")
+            .map(|n| n.input[1].clone())
+            .find(|w| g.initializer.iter().any(|t| t.name == *w))
+            .unwrap();
         let w = initializer_mut(&mut m, &name);
         let dims = w.dims.clone();
         w.dims[0] += 1;
