@@ -18,7 +18,7 @@ use model_export::export::parity::{
 use model_export::export::record::{self, Recording};
 use model_export::export::{self, Calibration, Provenance, quantise};
 use model_export::mappo::{Learner, Snapshot};
-use model_export::model::Actor;
+use model_export::model::{Actor, ActorConfig};
 use prost::Message;
 use tract_onnx::pb;
 
@@ -96,6 +96,43 @@ fn f32_onnx_matches_burn_within_1e4() {
         eprintln!("{}: f32 max |Δp| = {d:.2e}", rec.map.name());
         assert!(d <= 1e-4, "{}: max |Δp| = {d}", rec.map.name());
         assert_eq!(greedy_agreement(&ours, &theirs), 1.0);
+    }
+}
+
+/// The exporter's graph is the actor's function, whatever the weights and
+/// sizes: a fresh f32 export of the shipped actor and of a seeded actor of
+/// other sizes (four layers of 16) gives burn's probabilities. (The test
+/// above reads the shipped file; this one catches a wrong graph before any
+/// file is re-exported with it.)
+#[test]
+fn a_fresh_f32_export_matches_burn_for_any_actor() {
+    let provenance = Provenance {
+        checkpoint_sha256: "0".repeat(64),
+        training_command: "none (test)".into(),
+        export_command: "none (test)".into(),
+    };
+    let seeded = Actor::seeded(
+        &ActorConfig {
+            layers: 4,
+            hidden: 16,
+            mlp_hidden: 24,
+            mlp_layers: 2,
+        },
+        7,
+        &Default::default(),
+    );
+    for (label, a) in [("shipped", actor()), ("seeded", &seeded)] {
+        let onnx = export::export_f32(a, &provenance).unwrap();
+        for rec in held_out() {
+            let ours = onnx_probabilities(&onnx, rec).unwrap();
+            let theirs = burn_probabilities(a, rec);
+            let d = max_abs_diff(&ours, &theirs);
+            eprintln!(
+                "{label} on {}: fresh f32 max |Δp| = {d:.2e}",
+                rec.map.name()
+            );
+            assert!(d <= 1e-4, "{label} on {}: max |Δp| = {d}", rec.map.name());
+        }
     }
 }
 
