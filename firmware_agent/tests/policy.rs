@@ -308,14 +308,17 @@ fn f32_and_int8_mostly_agree() {
 #[test]
 fn the_profile_computes_what_a_decision_does() {
     for precision in [Precision::F32, Precision::Int8] {
+        // Two runners of one model: the profiled one never decides, so a
+        // profile that reused an earlier pass's inputs or outputs would show.
         let mut policy = Policy::new(model(precision), Selection::Greedy).unwrap();
+        let mut profiled = Policy::new(model(precision), Selection::Greedy).unwrap();
         let mut world = World::new(cumberland(), 9);
         let mut obs = observation();
         for _ in 0..20 {
             world.step();
             world.build(&mut obs);
             let decided = *policy.probabilities(&obs.view()).unwrap();
-            let profile = policy.profile(&obs.view()).unwrap();
+            let profile = profiled.profile(&obs.view()).unwrap();
             assert_eq!(
                 decided.map(f32::to_bits),
                 profile.probabilities.map(f32::to_bits)
