@@ -15,9 +15,9 @@
 //! unevenly spaced after the stops) or a fleet that stalled would show as a
 //! node unvisited for longer, or never visited again before the end.
 //!
-//! A second run puts MAGEC through the same campaign at 10 % delivery: it
-//! must recover through its messages, and the replay must make every
-//! decision again, restarted agents included.
+//! A second run puts MAGEC through the campaign at 10 % delivery (900 s, the
+//! plan drawn for that length): it must recover through its messages, and
+//! the replay must make every decision again, restarted agents included.
 //!
 //! The binaries are the workspace's own (`tests::binaries()`); run
 //! `cargo build --workspace` first after editing them.
@@ -274,12 +274,18 @@ fn the_fleet_recovers_from_the_fault_campaign() {
 /// again, across both restarts, the freezes, the bursts and the clock jump.
 /// No re-visit bound is asserted (none follows from the policy, as it does
 /// from the cyclic tour); every node must be visited again after each
-/// blackout.
+/// blackout. The run is 900 s, not 600: the plan scales with the duration
+/// (the faults end by 60 % of it), and MAGEC's worst re-visit after a
+/// blackout is not bounded by a tour — 225–253 s in three quiet runs of 600
+/// s, and one node still unvisited 290 s after the last blackout in a run
+/// beside a cold CI's builds; at 900 s the last blackout ends at 453 s,
+/// 447 s before the end.
 #[test]
 fn magec_recovers_from_the_fault_campaign_through_its_messages() {
     let mut scenario = SCENARIO;
     scenario[1] = "magec";
     scenario[3] = "0.1";
+    scenario[7] = "900";
     let (sil, dir) = campaign_run(&scenario, "magec");
     let c = &sil["campaign"];
     assert_eq!(c["injected"], 8, "{:#}", c["faults"]);

@@ -200,6 +200,13 @@ impl Map {
         self.paths.distance(u, v)
     }
 
+    /// Shortest-path distances from `u` to every node, by node id (metres):
+    /// `distances_from(u)[v] == distance(u, v)`, one row for loops over
+    /// all nodes.
+    pub fn distances_from(&self, u: NodeId) -> &[f32] {
+        self.paths.distances_from(u)
+    }
+
     /// The neighbour of `u` that starts a shortest path to `v` (`v` itself
     /// when adjacent; `u` when `u == v`).
     pub fn next_hop(&self, u: NodeId, v: NodeId) -> NodeId {

@@ -2,7 +2,7 @@
 //! (patrol graphs have mean degree 2–3, so this beats Floyd–Warshall by far).
 //!
 //! It is computed once, when a map is built, and read only through `Map`
-//! (`distance`, `next_hop`, `diameter`); nothing outside the map module may use
+//! (`distance`, `distances_from`, `next_hop`, `diameter`); nothing outside the map module may use
 //! it.
 
 use std::cmp::Ordering;
@@ -89,6 +89,11 @@ impl AllPairs {
 
     pub(super) fn distance(&self, u: NodeId, v: NodeId) -> f32 {
         self.distance[u as usize * self.n + v as usize]
+    }
+
+    pub(super) fn distances_from(&self, u: NodeId) -> &[f32] {
+        let start = u as usize * self.n;
+        &self.distance[start..start + self.n]
     }
 
     pub(super) fn next_hop(&self, u: NodeId, v: NodeId) -> NodeId {

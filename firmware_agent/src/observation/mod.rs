@@ -145,8 +145,10 @@ pub struct Observation {
     lengths: Vec<f32>,
     /// Per map node: the shortest distance from any known peer (metres).
     peer_distance: Vec<f32>,
-    /// Per map node: relative idleness `min(I/Ī, 4)` if owned, else 0.
-    owned_idleness: Vec<f32>,
+    /// The owned map nodes with idle time and their relative idleness
+    /// `min(I/Ī, 4)`, in node order (the first `K` entries are this
+    /// decision's).
+    owned_idleness: Vec<(usize, f32)>,
 }
 
 impl Observation {
@@ -166,7 +168,7 @@ impl Observation {
             ego_row: 0,
             lengths: vec![0.0; e],
             peer_distance: vec![0.0; limits.max_map_nodes],
-            owned_idleness: vec![0.0; limits.max_map_nodes],
+            owned_idleness: vec![(0, 0.0); limits.max_map_nodes],
         }
     }
 
@@ -378,53 +380,57 @@ impl Observation {
     }
 
     /// Distance, owned, claimed and pull of every map node (see the module
-    /// documentation), from shortest paths: `O(N·(P + N))` lookups.
+    /// documentation), from shortest paths: `O(N·P)` for the peers'
+    /// distances and `O(N·K)` for the pull, `K` the owned nodes with idle
+    /// time (the pull's maximum runs over those alone, in node order, so it
+    /// is the same number as over every node with the others counting 0).
     fn fill_geometry(&mut self, map: &Map, node: NodeId, peers: &[KnownAgent], mean: f64) {
         let n = map.node_count();
         let diameter = map.diameter().max(f32::EPSILON);
         let mean_edge =
             (map.total_edge_length() / map.edge_count().max(1) as f32).max(f32::EPSILON);
-        self.peer_distance[..n].fill(f32::INFINITY);
+        let peer_distance = &mut self.peer_distance[..n];
+        peer_distance.fill(f32::INFINITY);
         for p in peers {
-            let claimed = match p.location {
-                Location::AtNode(u) => u,
-                Location::OnEdge { to, .. } => to,
-            };
-            self.node_features[claimed as usize * NODE_FEATURES + CLAIMED] = 1.0;
-            for v in 0..n as NodeId {
-                let d = match p.location {
-                    Location::AtNode(u) => map.distance(u, v),
-                    Location::OnEdge { from, to, position } => {
-                        let via = |end: NodeId| {
-                            (map.position(end) - position).norm() + map.distance(end, v)
-                        };
-                        via(from).min(via(to))
+            match p.location {
+                Location::AtNode(u) => {
+                    self.node_features[u as usize * NODE_FEATURES + CLAIMED] = 1.0;
+                    for (best, &d) in peer_distance.iter_mut().zip(map.distances_from(u)) {
+                        *best = best.min(d);
                     }
-                };
-                let best = &mut self.peer_distance[v as usize];
-                *best = best.min(d);
-            }
-        }
-        for v in 0..n {
-            let mine = map.distance(node, v as NodeId);
-            let f = &mut self.node_features[v * NODE_FEATURES..(v + 1) * NODE_FEATURES];
-            f[DISTANCE] = mine / diameter;
-            let owned = mine <= self.peer_distance[v];
-            f[OWNED] = if owned { 1.0 } else { 0.0 };
-            self.owned_idleness[v] = if owned && mean > 0.0 {
-                (f[RELATIVE_IDLENESS] as f64 * RELATIVE_CAP) as f32
-            } else {
-                0.0
-            };
-        }
-        for u in 0..n {
-            let mut pull = 0.0f32;
-            for v in 0..n {
-                let w = self.owned_idleness[v];
-                if w > 0.0 {
-                    pull = pull.max(w / (1.0 + map.distance(u as NodeId, v as NodeId) / mean_edge));
+                }
+                Location::OnEdge { from, to, position } => {
+                    self.node_features[to as usize * NODE_FEATURES + CLAIMED] = 1.0;
+                    let from_offset = (map.position(from) - position).norm();
+                    let to_offset = (map.position(to) - position).norm();
+                    let rows = map.distances_from(from).iter().zip(map.distances_from(to));
+                    for (best, (&via_from, &via_to)) in peer_distance.iter_mut().zip(rows) {
+                        let d = (from_offset + via_from).min(to_offset + via_to);
+                        *best = best.min(d);
+                    }
                 }
             }
+        }
+        let mine = map.distances_from(node);
+        let mut owned = 0;
+        for v in 0..n {
+            let f = &mut self.node_features[v * NODE_FEATURES..(v + 1) * NODE_FEATURES];
+            f[DISTANCE] = mine[v] / diameter;
+            let is_owned = mine[v] <= self.peer_distance[v];
+            f[OWNED] = if is_owned { 1.0 } else { 0.0 };
+            let weight = (f[RELATIVE_IDLENESS] as f64 * RELATIVE_CAP) as f32;
+            if is_owned && mean > 0.0 && weight > 0.0 {
+                self.owned_idleness[owned] = (v, weight);
+                owned += 1;
+            }
+        }
+        let owned = &self.owned_idleness[..owned];
+        for u in 0..n {
+            let row = map.distances_from(u as NodeId);
+            let pull = owned
+                .iter()
+                .map(|&(v, w)| w / (1.0 + row[v] / mean_edge))
+                .fold(0.0f32, f32::max);
             self.node_features[u * NODE_FEATURES + PULL] = pull / RELATIVE_CAP as f32;
         }
     }

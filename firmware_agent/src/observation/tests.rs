@@ -269,3 +269,109 @@ fn the_observer_places_peers_by_report_age_and_fate() {
     let o = observer.observe(&m, &b, now, 0, 1, &Sees(vec![])).unwrap();
     assert_eq!(o.nodes, 3 + 1 + 4, "peers 1, 2, 3 and 5 (by report)");
 }
+
+/// Distance, owned, claimed and pull of every map row as the module
+/// documentation defines them, computed the plain way (every pair of
+/// nodes, `Map::distance`), from the relative idleness the build wrote.
+fn geometry_by_definition(
+    o: &Observation,
+    m: &Map,
+    node: NodeId,
+    peers: &[KnownAgent],
+) -> Vec<[f32; 4]> {
+    let n = m.node_count();
+    let mean_edge = (m.total_edge_length() / m.edge_count().max(1) as f32).max(f32::EPSILON);
+    let peer_distance = |v: NodeId| {
+        peers
+            .iter()
+            .map(|p| match p.location {
+                Location::AtNode(u) => m.distance(u, v),
+                Location::OnEdge { from, to, position } => {
+                    let via =
+                        |end: NodeId| (m.position(end) - position).norm() + m.distance(end, v);
+                    via(from).min(via(to))
+                }
+            })
+            .fold(f32::INFINITY, f32::min)
+    };
+    let owned: Vec<bool> = (0..n as NodeId)
+        .map(|v| m.distance(node, v) <= peer_distance(v))
+        .collect();
+    let weight = |v: usize| {
+        if owned[v] {
+            (o.node(v)[RELATIVE_IDLENESS] as f64 * RELATIVE_CAP) as f32
+        } else {
+            0.0
+        }
+    };
+    (0..n)
+        .map(|u| {
+            let claimed = peers.iter().any(|p| match p.location {
+                Location::AtNode(at) => at as usize == u,
+                Location::OnEdge { to, .. } => to as usize == u,
+            });
+            let mut pull = 0.0f32;
+            for v in 0..n {
+                if weight(v) > 0.0 {
+                    let d = m.distance(u as NodeId, v as NodeId);
+                    pull = pull.max(weight(v) / (1.0 + d / mean_edge));
+                }
+            }
+            [
+                m.distance(node, u as NodeId) / m.diameter().max(f32::EPSILON),
+                if owned[u] { 1.0 } else { 0.0 },
+                if claimed { 1.0 } else { 0.0 },
+                pull / RELATIVE_CAP as f32,
+            ]
+        })
+        .collect()
+}
+
+proptest::proptest! {
+    #![proptest_config(proptest::prelude::ProptestConfig::with_cases(64))]
+    /// The build's shortest-path features (computed row by row over the
+    /// owned nodes only) are bit for bit their definition, on generated
+    /// maps of every family with peers at nodes and on edges.
+    #[test]
+    fn the_geometry_features_are_their_definition(
+        family in 0usize..3,
+        nodes in 10usize..120,
+        seed in 0u64..1_000,
+        ego in 0usize..1_000,
+        peer_picks in proptest::collection::vec((0usize..1_000, 0usize..16, 0.0f32..1.0, proptest::bool::ANY), 0..7),
+        visits in proptest::collection::vec(0.0f64..500.0, 120),
+    ) {
+        let family = crate::map::Family::ALL[family];
+        let m = crate::map::generate(family, nodes, 10.0, seed).unwrap();
+        let n = m.node_count();
+        let node = (ego % n) as NodeId;
+        let mut b = Belief::new(n);
+        for u in 0..n {
+            b.record_visit(u as NodeId, visits[u]);
+        }
+        let peers: Vec<KnownAgent> = peer_picks
+            .iter()
+            .enumerate()
+            .map(|(i, &(at, next, f, on_edge))| {
+                let u = (at % n) as NodeId;
+                let vs = m.neighbours(u);
+                let v = vs[next % vs.len()];
+                let location = if on_edge {
+                    let (a, c) = (m.position(u), m.position(v));
+                    Location::OnEdge { from: u, to: v, position: a + (c - a) * f }
+                } else {
+                    Location::AtNode(u)
+                };
+                KnownAgent { id: i as AgentId + 1, location }
+            })
+            .collect();
+        let mut o = Observation::new(ObservationLimits::default());
+        o.build(&m, &b, 600.0, node, &vec![false; n], &peers).unwrap();
+        let expected = geometry_by_definition(&o, &m, node, &peers);
+        for (u, e) in expected.iter().enumerate() {
+            let f = o.node(u);
+            let got = [f[DISTANCE], f[OWNED], f[CLAIMED], f[PULL]];
+            proptest::prop_assert_eq!(got.map(f32::to_bits), e.map(f32::to_bits), "row {}: {:?} against {:?}", u, got, e);
+        }
+    }
+}
