@@ -1,8 +1,8 @@
 #!/usr/bin/env python3
 """Compares MAGEC in two runs of the same experiment suite (two policies).
 
-    scripts/compare-suites.py paper OLD/runs.csv NEW/runs.csv
-    scripts/compare-suites.py generalisation OLD/runs.csv NEW/runs.csv
+    scripts/compare-suites.py paper OLD/runs.csv NEW/runs.csv [OLD_NAME NEW_NAME]
+    scripts/compare-suites.py generalisation OLD/runs.csv NEW/runs.csv [OLD_NAME NEW_NAME]
     scripts/compare-suites.py ratios RUNS.csv
 
 paper: MAGEC's time-averaged idleness and idleness at the end (mean over
@@ -13,7 +13,9 @@ many settings at or below 1.00 / 1.02 / 1.05). ratios: one run of the
 generalisation suite, MAGEC against the best classic strategy per setting,
 summed up overall, per map, per fleet size, per delivery rate and with or
 without attrition (the suite's targets: at most 1.02 in 90 % of the
-settings, never above 1.15). Markdown on stdout.
+settings, never above 1.15). OLD_NAME and NEW_NAME (default "old" and
+"new") head the columns, e.g. "int8 f32" for the same policy at two
+precisions. Markdown on stdout.
 """
 import collections
 import csv
@@ -36,15 +38,17 @@ def mean(rows, col):
     return statistics.mean(float(r[col]) for r in rows)
 
 
-def paper(old, new):
-    print("| map | robots | radius (m) | delivered | attrition (s) | n | old time-averaged (s) | new time-averaged (s) | old at the end (s) | new at the end (s) |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+def paper(old, new, names=("old", "new")):
+    o, n = names
+    print(f"| map | robots | radius (m) | delivered | attrition (s) | n | {o} time-averaged (s) | {n} time-averaged (s) | {n} / {o} | {o} at the end (s) | {n} at the end (s) |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for (k, s) in sorted(old):
         if s != "magec" or (k, s) not in new:
             continue
         a, b = old[(k, s)], new[(k, s)]
         print(f"| {k[0]} | {k[1]} | {k[2]} | {float(k[3]):.0%} | {k[4]} | {len(a)} | "
               f"{mean(a, 'avg_idleness_s'):.1f} | {mean(b, 'avg_idleness_s'):.1f} | "
+              f"{mean(b, 'avg_idleness_s') / mean(a, 'avg_idleness_s'):.3f} | "
               f"{mean(a, 'tail_idleness_s'):.1f} | {mean(b, 'tail_idleness_s'):.1f} |")
 
 
@@ -60,17 +64,17 @@ def ratios(by):
     return out
 
 
-def generalisation(old, new):
+def generalisation(old, new, names=("old", "new")):
     a, b = ratios(old), ratios(new)
     keys = sorted(set(a) & set(b))
-    print("| map | robots | radius (m) | delivered | attrition (s) | n | best classic | old ratio | new ratio |")
+    print(f"| map | robots | radius (m) | delivered | attrition (s) | n | best classic | {names[0]} ratio | {names[1]} ratio |")
     print("|---|---|---|---|---|---|---|---|---|")
     for k in keys:
         print(f"| {k[0]} | {k[1]} | {k[2]} | {float(k[3]):.0%} | {k[4]} | {a[k][2]} | {a[k][1]} | {a[k][0]:.3f} | {b[k][0]:.3f} |")
     print()
     print("| policy | settings | median ratio | worst ratio | ≤ 1.00 | ≤ 1.02 | ≤ 1.05 |")
     print("|---|---|---|---|---|---|---|")
-    for name, d in (("old", a), ("new", b)):
+    for name, d in zip(names, (a, b)):
         v = [d[k][0] for k in keys]
         print(f"| {name} | {len(v)} | {statistics.median(v):.3f} | {max(v):.3f} | "
               f"{sum(x <= 1.0 for x in v)} | {sum(x <= 1.02 for x in v)} | {sum(x <= 1.05 for x in v)} |")
@@ -113,7 +117,8 @@ if __name__ == "__main__":
     if len(sys.argv) == 3 and sys.argv[1] == "ratios":
         single(runs(sys.argv[2]))
         sys.exit(0)
-    if len(sys.argv) != 4 or sys.argv[1] not in ("paper", "generalisation"):
+    if len(sys.argv) not in (4, 6) or sys.argv[1] not in ("paper", "generalisation"):
         sys.exit(__doc__)
     old, new = runs(sys.argv[2]), runs(sys.argv[3])
-    (paper if sys.argv[1] == "paper" else generalisation)(old, new)
+    names = tuple(sys.argv[4:6]) or ("old", "new")
+    (paper if sys.argv[1] == "paper" else generalisation)(old, new, names)
