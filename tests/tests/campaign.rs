@@ -51,14 +51,22 @@ const SCENARIO: [&str; 14] = [
 /// seconds (module documentation).
 const REVISIT_BOUND_S: f64 = 240.0;
 
-/// One SIL run at a time in this file: two fleets of seven processes at
-/// 20× on two cores would slow each other past their timing.
-static ONE_FLEET: std::sync::Mutex<()> = std::sync::Mutex::new(());
+/// One test of this file at a time, each held for its whole body: two
+/// fleets of seven processes at 20× on two cores would slow each other past
+/// their timing, and so would one test's replays (six agents deciding
+/// again as fast as they can) beside the other's fleet. Held only around
+/// the SIL run, the MAGEC test's replays ran beside the cyclic fleet, which
+/// then left a node unvisited for 247.8 s (163 s in runs on their own).
+static ONE_TEST: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+/// Holds [`ONE_TEST`] until dropped.
+fn one_test() -> std::sync::MutexGuard<'static, ()> {
+    ONE_TEST.lock().unwrap_or_else(|e| e.into_inner())
+}
 
 /// Runs `hil-sim sil` with `scenario` at 20× on ports of this run only;
 /// returns its JSON report and the directory of its run log.
 fn campaign_run(scenario: &[&str], name: &str) -> (Value, std::path::PathBuf) {
-    let _one = ONE_FLEET.lock().unwrap_or_else(|e| e.into_inner());
     let dir =
         std::env::temp_dir().join(format!("magec-e2e-campaign-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
@@ -105,6 +113,7 @@ fn f(v: &Value) -> f64 {
 
 #[test]
 fn the_fleet_recovers_from_the_fault_campaign() {
+    let _one = one_test();
     let bin = binaries();
     let hil = bin.join("hil-sim");
 
@@ -277,11 +286,13 @@ fn the_fleet_recovers_from_the_fault_campaign() {
 /// blackout. The run is 900 s, not 600: the plan scales with the duration
 /// (the faults end by 60 % of it), and MAGEC's worst re-visit after a
 /// blackout is not bounded by a tour — 225–253 s in three quiet runs of 600
-/// s, and one node still unvisited 290 s after the last blackout in a run
-/// beside a cold CI's builds; at 900 s the last blackout ends at 453 s,
-/// 447 s before the end.
+/// s (the 600 s run leaves 290 s after the last), and one node still
+/// unvisited at the end of a run that shared the cores with the cyclic
+/// test's replays (see [`ONE_TEST`]); 294 s in a run of 900 s on its own.
+/// At 900 s the last blackout ends at 453 s, 447 s before the end.
 #[test]
 fn magec_recovers_from_the_fault_campaign_through_its_messages() {
+    let _one = one_test();
     let mut scenario = SCENARIO;
     scenario[1] = "magec";
     scenario[3] = "0.1";

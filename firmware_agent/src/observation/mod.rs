@@ -411,12 +411,11 @@ impl Observation {
                 }
             }
         }
-        let mine = map.distances_from(node);
         let mut owned = 0;
-        for v in 0..n {
+        for (v, &mine) in map.distances_from(node).iter().enumerate() {
             let f = &mut self.node_features[v * NODE_FEATURES..(v + 1) * NODE_FEATURES];
-            f[DISTANCE] = mine[v] / diameter;
-            let is_owned = mine[v] <= self.peer_distance[v];
+            f[DISTANCE] = mine / diameter;
+            let is_owned = mine <= self.peer_distance[v];
             f[OWNED] = if is_owned { 1.0 } else { 0.0 };
             let weight = (f[RELATIVE_IDLENESS] as f64 * RELATIVE_CAP) as f32;
             if is_owned && mean > 0.0 && weight > 0.0 {

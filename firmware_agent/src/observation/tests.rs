@@ -346,8 +346,8 @@ proptest::proptest! {
         let n = m.node_count();
         let node = (ego % n) as NodeId;
         let mut b = Belief::new(n);
-        for u in 0..n {
-            b.record_visit(u as NodeId, visits[u]);
+        for (u, &t) in visits.iter().take(n).enumerate() {
+            b.record_visit(u as NodeId, t);
         }
         let peers: Vec<KnownAgent> = peer_picks
             .iter()
