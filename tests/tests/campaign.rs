@@ -15,9 +15,9 @@
 //! unevenly spaced after the stops) or a fleet that stalled would show as a
 //! node unvisited for longer, or never visited again before the end.
 //!
-//! A second run puts MAGEC through the campaign at 10 % delivery (900 s, the
-//! plan drawn for that length): it must recover through its messages, and
-//! the replay must make every decision again, restarted agents included.
+//! A second run puts MAGEC through the same campaign at 10 % delivery: it
+//! must recover through its messages, and the replay must make every
+//! decision again, restarted agents included.
 //!
 //! The binaries are the workspace's own (`tests::binaries()`); run
 //! `cargo build --workspace` first after editing them.
@@ -56,7 +56,9 @@ const REVISIT_BOUND_S: f64 = 240.0;
 /// their timing, and so would one test's replays (six agents deciding
 /// again as fast as they can) beside the other's fleet. Held only around
 /// the SIL run, the MAGEC test's replays ran beside the cyclic fleet, which
-/// then left a node unvisited for 247.8 s (163 s in runs on their own).
+/// then left a node unvisited for 247.8 s (163 s in runs on their own);
+/// and the one MAGEC run that failed here (a node unvisited until the end,
+/// in a cold CI) had both tests in flight.
 static ONE_TEST: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
 /// Holds [`ONE_TEST`] until dropped.
@@ -283,20 +285,14 @@ fn the_fleet_recovers_from_the_fault_campaign() {
 /// again, across both restarts, the freezes, the bursts and the clock jump.
 /// No re-visit bound is asserted (none follows from the policy, as it does
 /// from the cyclic tour); every node must be visited again after each
-/// blackout. The run is 900 s, not 600: the plan scales with the duration
-/// (the faults end by 60 % of it), and MAGEC's worst re-visit after a
-/// blackout is not bounded by a tour — 225–253 s in three quiet runs of 600
-/// s (the 600 s run leaves 290 s after the last), and one node still
-/// unvisited at the end of a run that shared the cores with the cyclic
-/// test's replays (see [`ONE_TEST`]); 294 s in a run of 900 s on its own.
-/// At 900 s the last blackout ends at 453 s, 447 s before the end.
+/// blackout (its worst re-visit was 225–253 s in runs of 600 s on their own;
+/// the plan leaves 290 s after the last blackout).
 #[test]
 fn magec_recovers_from_the_fault_campaign_through_its_messages() {
     let _one = one_test();
     let mut scenario = SCENARIO;
     scenario[1] = "magec";
     scenario[3] = "0.1";
-    scenario[7] = "900";
     let (sil, dir) = campaign_run(&scenario, "magec");
     let c = &sil["campaign"];
     assert_eq!(c["injected"], 8, "{:#}", c["faults"]);
