@@ -2,8 +2,8 @@
 //! (patrol graphs have mean degree 2–3, so this beats Floyd–Warshall by far).
 //!
 //! It is computed once, when a map is built, and read only through `Map`
-//! (`distance`, `distances_from`, `next_hop`, `diameter`); nothing outside the map module may use
-//! it.
+//! (`distance`, `distances_from`, `next_hop`, `diameter`); nothing outside
+//! the map module may use it.
 
 use std::cmp::Ordering;
 use std::collections::BinaryHeap;
