@@ -143,12 +143,25 @@ fn an_intruder_without_the_key_changes_nothing_and_every_attack_is_refused() {
     // build): clean runs 45.4 and 48.8 s, attacked runs 47.7 and 51.0 s,
     // one pair 12 % apart; 15 % holds that spread. (The refusal counts
     // above are the exact check; this one only says the fleet still
-    // patrols.)
+    // patrols.) It failed once in CI (clean 48.0 s, attacked 56.6 s, 18 %)
+    // with compilers running beside it at nice 19, the cause not shown;
+    // `.ci/run` now runs them idle-class. With three cold builds beside:
+    // idle-class, clean 46.4 s and attacked 45.5 s; nice 19, 49.2 and
+    // 46.1 s. The speedup and latency lines printed below say whether a
+    // run was starved.
     let (with, without) = (
         attacked["avg_idleness_s"].as_f64().unwrap(),
         clean["avg_idleness_s"].as_f64().unwrap(),
     );
-    eprintln!("avg_idleness_s: clean {without:.2} s, attacked {with:.2} s");
+    for (name, run) in [("clean", &clean), ("attacked", &attacked)] {
+        eprintln!(
+            "{name}: avg_idleness_s {:.2}, speedup achieved {} of {}, frame latency {}",
+            run["avg_idleness_s"].as_f64().unwrap_or(f64::NAN),
+            run["speedup_achieved"],
+            run["speedup_asked"],
+            run["latency"]
+        );
+    }
     assert!(
         (with - without).abs() <= 0.15 * without,
         "attacked {with} s vs clean {without} s"
