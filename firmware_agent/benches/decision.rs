@@ -262,10 +262,12 @@ fn report(map_name: &str, peak: f64) -> Setup {
 /// Runs of each state, timed node by node, behind the profile.
 const PROFILED: usize = 20;
 
-/// Where tract's time goes: the mean time per decision of each operator
-/// kind, and of the costliest nodes, over `PROFILED` passes of every state.
-/// (Timing each node adds its own overhead, so the total is above the
-/// decision's median.) Returns the plan's multiply-adds per decision.
+/// Where tract's time goes: the median time of each node over `PROFILED`
+/// passes of every state, summed by operator kind, and the costliest
+/// nodes. Medians, not means: one pass preempted on a busy machine would
+/// otherwise move a node's figure far more than its cost. (Timing each
+/// node adds its own overhead, so the total is above the decision's
+/// median.) Returns the plan's multiply-adds per decision.
 fn print_profile(
     name: &str,
     map: &Map,
@@ -273,7 +275,7 @@ fn print_profile(
     obs: &mut Observation,
     policy: &mut Policy,
 ) -> u64 {
-    let mut by_node: Vec<(String, String, Duration)> = Vec::new();
+    let mut by_node: Vec<(String, String, Vec<Duration>)> = Vec::new();
     let mut multiply_adds = 0;
     let runs = PROFILED * states.len();
     for s in states.iter().cycle().take(runs) {
@@ -283,15 +285,18 @@ fn print_profile(
         if by_node.is_empty() {
             by_node = times
                 .iter()
-                .map(|t| (t.name.clone(), t.op.clone(), Duration::ZERO))
+                .map(|t| (t.name.clone(), t.op.clone(), Vec::with_capacity(runs)))
                 .collect();
             multiply_adds = times.iter().map(|t| t.multiply_adds).sum();
         }
         for (slot, t) in by_node.iter_mut().zip(&times) {
-            slot.2 += t.time;
+            slot.2.push(t.time);
         }
     }
-    let per_run = |d: Duration| micros(d) / runs as f64;
+    let mut by_node: Vec<(String, String, Duration)> = by_node
+        .into_iter()
+        .map(|(node, op, times)| (node, op, median(times)))
+        .collect();
     let total: Duration = by_node.iter().map(|n| n.2).sum();
     let mut by_op: Vec<(String, usize, Duration)> = Vec::new();
     for (_, op, time) in &by_node {
@@ -306,17 +311,17 @@ fn print_profile(
     by_op.sort_by_key(|o| std::cmp::Reverse(o.2));
     println!(
         "  {name:>4}: profile, {} nodes, {multiply_adds} multiply-adds (tract's count), \
-         {:.1} µs per decision summed over nodes; by operator:",
+         {:.1} µs per decision, the nodes' medians summed; by operator:",
         by_node.len(),
-        per_run(total)
+        micros(total)
     );
     for (op, count, time) in by_op.iter().take(8) {
-        println!("        {:>7.1} µs  {count:>3} × {op}", per_run(*time));
+        println!("        {:>7.1} µs  {count:>3} × {op}", micros(*time));
     }
     by_node.sort_by_key(|n| std::cmp::Reverse(n.2));
     println!("        costliest nodes:");
     for (node, op, time) in by_node.iter().take(6) {
-        println!("        {:>7.1} µs  {op} {node}", per_run(*time));
+        println!("        {:>7.1} µs  {op} {node}", micros(*time));
     }
     multiply_adds
 }
