@@ -4,8 +4,8 @@
 //! forged visits and digests (every node "just visited"), forged clock ticks
 //! and poses, replays of genuine frames it captured, and floods of random
 //! bytes. Every agent must have refused every attack frame it received,
-//! and the fleet's idleness must stay within 15 % of the clean run (the
-//! SIL's run-to-run spread, below).
+//! and the fleet's idleness must not be worse than the clean run's beyond
+//! the SIL's run-to-run spread (below).
 
 use std::process::{Command, Stdio};
 
@@ -24,6 +24,9 @@ const SCENARIO: [&str; 10] = [
     "0",
 ];
 const AGENTS: usize = 6;
+/// The attacked run's time-averaged idleness may be at most this times the
+/// clean run's (the measurements behind it are at the assertion).
+const IDLENESS_RATIO_BOUND: f64 = 1.5;
 
 fn sil(dir: &std::path::Path, port: u16) -> Command {
     let mut cmd = sil_command(&SCENARIO, port, &dir.join("run"));
@@ -136,19 +139,23 @@ fn an_intruder_without_the_key_changes_nothing_and_every_attack_is_refused() {
         assert!(replay > 0 && tag > 0, "agent {i}: {a:#}");
     }
 
-    // The fleet patrolled as well as without the intruder, within the
-    // SIL's own run-to-run spread: the agents are separate processes, so
-    // message timing differs between two runs of one scenario and MAGEC's
-    // decisions with it. Measured on this scenario (2-core machine, debug
-    // build): clean runs 45.4 and 48.8 s, attacked runs 47.7 and 51.0 s,
-    // one pair 12 % apart; 15 % holds that spread. (The refusal counts
-    // above are the exact check; this one only says the fleet still
-    // patrols.) It failed once in CI (clean 48.0 s, attacked 56.6 s, 18 %)
-    // with compilers running beside it at nice 19, the cause not shown;
-    // `.ci/run` now runs them idle-class. With three cold builds beside:
-    // idle-class, clean 46.4 s and attacked 45.5 s; nice 19, 49.2 and
-    // 46.1 s. The speedup and latency lines printed below say whether a
-    // run was starved.
+    // The attack did not make the fleet patrol worse, beyond the SIL's own
+    // run-to-run spread: the agents are separate processes, so message
+    // timing differs between two runs of one scenario and MAGEC's decisions
+    // with it. One-sided: an attacked run that patrols better is that
+    // spread, not an effect of the attack. Measured on this scenario
+    // (2-core machines, debug build), time-averaged idleness of single
+    // runs: clean 45.4, 48.8, 48.0, 46.4, 49.2, 59.6 s; attacked 47.7,
+    // 51.0, 56.6, 45.5, 46.1, 50.2 s. The pairs' attacked/clean ratios went
+    // from 0.84 to 1.18, and two independent runs can be 60 / 45 = 1.33
+    // apart: the 15 % two-sided bound this test had failed `.ci/run` twice
+    // (ratios 1.18 and 0.84). The bound is 1.5 × clean. An attack that got
+    // through is far above it: with the agents' tag check broken on
+    // purpose (a forged frame accepted whatever its tag), the attacked
+    // fleet's idleness was 292.7 s. (The refusal counts
+    // above are the exact check; this one says what a missed attack would
+    // cost.) The speedup and latency printed below say whether a run was
+    // starved.
     let (with, without) = (
         attacked["avg_idleness_s"].as_f64().unwrap(),
         clean["avg_idleness_s"].as_f64().unwrap(),
@@ -163,7 +170,7 @@ fn an_intruder_without_the_key_changes_nothing_and_every_attack_is_refused() {
         );
     }
     assert!(
-        (with - without).abs() <= 0.15 * without,
+        with <= IDLENESS_RATIO_BOUND * without,
         "attacked {with} s vs clean {without} s"
     );
     std::fs::remove_dir_all(&root).ok();
