@@ -2,8 +2,8 @@
 //! `Policy::decide`, Cumberland with 6 agents, for the shipped f32 and int8
 //! actors; the latency report also for the largest generated test map
 //! (`lattice-200`), where the observation's shortest-path features cost
-//! the most (`O(N·K)` for the pull, `K` the owned nodes) and tract's
-//! incidence products grow with nodes × edges. Single-threaded: tract runs
+//! the most (`O(N·K)` for the pull, `K` the owned nodes) and the sums over
+//! each row's incoming edges grow with rows × slots. Single-threaded: tract runs
 //! on the calling thread unless told otherwise, and nothing here tells it.
 //!
 //! Before criterion runs, `main` prints what criterion does not: file sizes,

@@ -7,8 +7,9 @@
 //! `Policy::set_inputs` (run right after a decision, when tract must have let
 //! go of the inputs, or they would be copied) make none, and that the count
 //! per `Policy::decide` (our input filling plus tract's run) is tract's
-//! floor: the same at every decision and at most two per node of the plan
-//! (tract 0.23 gives each node's output a fresh tensor at every run). It
+//! floor: the same at every decision and at most two and a half per node
+//! of the plan (tract 0.23 gives each node's output a fresh tensor at every
+//! run). It
 //! prints that count with the sizes of its first allocations, so a clone of
 //! an input tensor would stand out.
 //! To see the numbers:
@@ -155,8 +156,11 @@ fn measure(file: &str, label: &str) -> usize {
     let (lo, hi) = (counts.iter().min().unwrap(), counts.iter().max().unwrap());
     // tract's floor: its plan gives every node's output a fresh tensor at
     // every run (no arena on the CPU in tract 0.23), so the count is a
-    // property of the plan, the same at every decision, and about one or
-    // two per node (the buffer, and for some operators a shape or scratch).
+    // property of the plan, the same at every decision, and one to two per
+    // node (the buffer, and for some operators a shape or scratch), a few
+    // more for `Reduce<Sum>` (its generic path builds shape vectors, the
+    // sum and then the tensor): 130 (f32) and 185 (int8) for the 73 and 86
+    // nodes of the format-2 actors on Cumberland, 2026-12-23.
     let nodes = policy.profile(&obs.view()).unwrap().nodes.len();
     assert_eq!(
         lo, hi,
@@ -164,8 +168,9 @@ fn measure(file: &str, label: &str) -> usize {
          per-node outputs allocates"
     );
     assert!(
-        *hi <= 2 * nodes,
-        "{label}: {hi} allocations per decision for a plan of {nodes} nodes (more than 2 a node)"
+        2 * *hi <= 5 * nodes,
+        "{label}: {hi} allocations per decision for a plan of {nodes} nodes (more than 2.5 a \
+         node)"
     );
     println!(
         "{label}: the plan runs {nodes} nodes: {hi} allocations per decision is tract's floor"

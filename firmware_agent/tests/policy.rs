@@ -11,7 +11,7 @@ use std::sync::{Arc, OnceLock};
 use firmware_agent::map::{MAX_DEGREE, Map, shipped};
 use firmware_agent::observation::{Observation, ObservationLimits};
 use firmware_agent::policy::{
-    Capacity, Model, Policy, PolicyError, Precision, Selection, contract,
+    self, Capacity, Model, Policy, PolicyError, Precision, Selection, contract,
 };
 use prost::Message;
 use rand::{RngCore, SeedableRng};
@@ -188,6 +188,79 @@ fn another_observation_version_is_refused() {
 }
 
 #[test]
+fn a_file_of_the_first_actor_format_is_refused() {
+    let mut proto = shipped_proto();
+    let entry = proto
+        .metadata_props
+        .iter_mut()
+        .find(|p| p.key == contract::KEY_FORMAT)
+        .unwrap();
+    entry.value = "magec-actor-1".into();
+    let err = load_bytes(&proto.encode_to_vec()).unwrap_err();
+    match &err {
+        PolicyError::Metadata { key, .. } => assert_eq!(*key, contract::KEY_FORMAT),
+        other => panic!("expected Metadata, got {other:?}"),
+    }
+    let text = err.to_string();
+    assert!(
+        text.contains("magec-actor-1") && text.contains(contract::FORMAT_ACTOR),
+        "{text}"
+    );
+    assert!(text.contains("re-export"), "{text}");
+}
+
+/// The table the graph sums each row's messages by: every edge under its
+/// target, in edge order, the rest padding; a row with more edges than
+/// the plan's slots, or a target that is no row, is an error.
+#[test]
+fn incoming_edges_list_each_edge_under_its_target() {
+    let targets = [2, 0, 2, 1, 2];
+    let (rows, slots, pad) = (4, 3, 9);
+    let mut table = [0i64; 12];
+    let mut filled = [0usize; 4];
+    policy::incoming_edges(&targets, rows, slots, pad, &mut table, &mut filled).unwrap();
+    assert_eq!(table, [1, 9, 9, 3, 9, 9, 0, 2, 4, 9, 9, 9]);
+    assert_eq!(policy::most_incoming(&targets, rows), 3);
+
+    let err =
+        policy::incoming_edges(&targets, rows, 2, pad, &mut table[..8], &mut filled).unwrap_err();
+    assert!(
+        err.to_string()
+            .contains("row 2 receives more than the plan's 2 edges"),
+        "{err}"
+    );
+    let err =
+        policy::incoming_edges(&[0, 4], rows, slots, pad, &mut table, &mut filled).unwrap_err();
+    assert!(err.to_string().contains("edge 1 ends at row 4"), "{err}");
+    let err =
+        policy::incoming_edges(&[0, -1], rows, slots, pad, &mut table, &mut filled).unwrap_err();
+    assert!(err.to_string().contains("edge 1 ends at row -1"), "{err}");
+    let err = policy::incoming_edges(&targets, rows, slots, pad, &mut table[..11], &mut filled)
+        .unwrap_err();
+    assert!(matches!(err, PolicyError::Observation(_)), "{err:?}");
+}
+
+/// `Capacity::for_map` leaves room for what any row receives: along a long
+/// walk with the whole fleet, no row's incoming edges exceed its slots.
+#[test]
+fn the_plan_has_slots_for_every_row_on_a_walk() {
+    let capacity = capacity();
+    let mut obs = observation();
+    let mut world = World::new(cumberland(), 3);
+    for _ in 0..500 {
+        world.step();
+        world.build(&mut obs);
+        let targets = &obs.edge_target[..obs.edges];
+        let most = policy::most_incoming(targets, obs.nodes);
+        assert!(
+            most <= capacity.slots,
+            "a row receives {most} edges, the plan has {} slots",
+            capacity.slots
+        );
+    }
+}
+
+#[test]
 fn a_renamed_input_is_a_graph_error() {
     let mut proto = shipped_proto();
     let graph = proto.graph.as_mut().unwrap();
@@ -331,11 +404,12 @@ fn the_profile_computes_what_a_decision_does() {
                 "{precision:?}: no product in the plan"
             );
             assert!(products.iter().all(|n| n.multiply_adds > 0));
-            // Three message-passing layers over 148 edges of 32 columns
-            // alone are 3 · 47 · 148 · 32 multiply-adds.
+            // The two hidden message-passing layers' products alone, on
+            // 47 rows: `h·W_node` (32 × 32) and `[h | Σf]·[W_root; W_edge]`
+            // (34 × 32) each.
             let total: u64 = nodes.iter().map(|n| n.multiply_adds).sum();
             assert!(
-                total >= 3 * 47 * 148 * 32,
+                total >= 2 * 47 * (32 + 34) * 32,
                 "{precision:?}: {total} multiply-adds"
             );
         }

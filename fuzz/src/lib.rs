@@ -112,6 +112,7 @@ pub fn agent_config(data: &[u8]) -> Option<AgentConfig> {
 pub const MODEL_CAPACITY: Capacity = Capacity {
     nodes: 6,
     edges: 12,
+    slots: 4,
 };
 
 /// `model_load`: the ONNX actor loader ([`Model::from_bytes`]). A file that

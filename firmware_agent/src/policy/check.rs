@@ -5,7 +5,9 @@
 //! fuzz`, `fuzz/README.md`): a slice index out of bounds while it folds a
 //! constant `Gather`, or while it runs one whose indices are not row ids of
 //! its data; an `Unsqueeze` axis past the output's rank; a `Range` of
-//! negative length (an `assert!`); a graph output no node produces. The
+//! negative length (an `assert!`); a graph output no node produces.
+//! (`Unsqueeze`, `Range`, `Shape` and `Equal` built format 1's incidence
+//! matrix; no exporter writes them now, so they are refused outright.) The
 //! loader's and the runner's `catch_unwind` guards catch those where panics
 //! unwind, but the robot's build aborts on a panic (`[profile.onboard]`), so
 //! a file that would reach them is refused here, with an error that says
@@ -17,14 +19,17 @@
 //! order) and knows every tensor's rank, where they are constant its
 //! dimensions and integer values, and which tensors are laid out by node
 //! rows: `N`, the rows of `node_features`, is what the runtime's row ids
-//! (`edge_source`, `edge_target`, `action_rows`, which `Policy` checks
-//! against the observation) index. It accepts exactly the operators the
-//! exporter writes (`model_export::export`), each with its number of inputs
-//! and outputs, and checks every axis, index, shape and range operand that
-//! tract would use unchecked; a `Gather` with indices that are not constant
-//! must take row ids from a tensor of `N` rows, as the exporter's do. It is
-//! no second type checker: other dimensions are left to tract, which reports
-//! a mismatch as an error.
+//! (`edge_source`, `action_rows`, which `Policy` checks against the
+//! observation) index, and `E + 1`, the edges with one row appended, is
+//! what its edge ids (`incoming_edges`, which `Policy` writes itself, in
+//! `0..=E`) index. It accepts exactly the operators the exporter writes
+//! (`model_export::export`), each with its number of inputs and outputs, and
+//! checks every axis, index, shape and range operand that tract would use
+//! unchecked; a `Gather` with indices that are not constant must take row
+//! ids from a tensor of `N` rows, or edge ids from a tensor of `E` rows with
+//! one row concatenated, as the exporter's do. It is no second type checker:
+//! other dimensions are left to tract, which reports a mismatch as an
+//! error.
 //!
 //! It only checks the decoded protobuf and must not change it: reading the
 //! file, checking the metadata and the interface against `contract`, and
@@ -39,12 +44,8 @@ use tract_onnx::pb::tensor_proto::DataType;
 /// few hundred).
 const MAX_ITEMS: usize = 10_000;
 
-/// Most elements a `Range` with constant operands may produce (tract folds
-/// it into a constant at load).
-const MAX_RANGE_LEN: i64 = 1 << 20;
-
 /// Default-domain opsets accepted (the exporter writes 17; from 13 on,
-/// `Unsqueeze` takes its axes as an input).
+/// `ReduceSum` takes its axes as an input).
 const OPSETS: std::ops::RangeInclusive<i64> = 13..=21;
 
 /// What is known of a tensor while walking the graph.
@@ -61,10 +62,12 @@ struct Known {
     single: bool,
     /// An integer tensor whose every value is a row id, in `0..N`.
     row_ids: bool,
-    /// A scalar equal to `N`.
-    is_n: bool,
-    /// A `Shape` whose first element is `N`.
-    shape_of_rows: bool,
+    /// Its first dimension is `E`, the plan's edges.
+    edge_rows: bool,
+    /// Its first dimension is `E + 1`: `E` rows and one more.
+    padded_edges: bool,
+    /// An integer tensor whose every value is an edge id, in `0..=E`.
+    edge_ids: bool,
 }
 
 impl Known {
@@ -72,14 +75,6 @@ impl Known {
         Known {
             rank,
             ..Known::default()
-        }
-    }
-
-    /// The tensor's single constant integer, if it is one.
-    fn constant(&self) -> Option<i64> {
-        match self.ints.as_deref() {
-            Some(&[v]) => Some(v),
-            _ => None,
         }
     }
 }
@@ -116,7 +111,16 @@ pub(super) fn check_graph(proto: &pb::ModelProto) -> Result<(), String> {
         let mut k = Known::of_rank(rank);
         match input.name.as_str() {
             "node_features" => k.rows = true,
-            "edge_source" | "edge_target" | "action_rows" => k.row_ids = true,
+            "edge_features" => k.edge_rows = true,
+            "edge_source" => {
+                k.row_ids = true;
+                k.edge_rows = true;
+            }
+            "action_rows" => k.row_ids = true,
+            "incoming_edges" => {
+                k.rows = true;
+                k.edge_ids = true;
+            }
             _ => {}
         }
         define(&mut known, &input.name, k)?;
@@ -274,9 +278,9 @@ fn check_node(node: &pb::NodeProto, known: &HashMap<&str, Known>) -> Result<Know
         return Err(format!("domain {:?}", node.domain));
     }
     let (min_in, max_in) = match node.op_type.as_str() {
-        "Add" | "Equal" | "Gather" | "MatMul" | "Mul" | "Reshape" | "Unsqueeze" => (2, 2),
-        "Cast" | "Identity" | "Relu" | "Shape" | "Softmax" => (1, 1),
-        "Range" | "Where" => (3, 3),
+        "Add" | "Gather" | "MatMul" | "Mul" | "ReduceSum" | "Reshape" => (2, 2),
+        "Cast" | "Identity" | "Relu" | "Softmax" => (1, 1),
+        "Where" => (3, 3),
         "DequantizeLinear" | "QuantizeLinear" => (2, 3),
         "LayerNormalization" => (2, 3),
         "MatMulInteger" => (2, 4),
@@ -300,7 +304,7 @@ fn check_node(node: &pb::NodeProto, known: &HashMap<&str, Known>) -> Result<Know
         .collect::<Result<_, _>>()?;
     let rank = inputs[0].rank;
     Ok(match node.op_type.as_str() {
-        "Add" | "Equal" | "Mul" | "Where" => broadcast(&inputs),
+        "Add" | "Mul" | "Where" => broadcast(&inputs),
         "Cast" | "Relu" => same_rows(inputs[0]),
         "Identity" => inputs[0].clone(),
         "Softmax" | "LayerNormalization" => {
@@ -315,49 +319,12 @@ fn check_node(node: &pb::NodeProto, known: &HashMap<&str, Known>) -> Result<Know
             }
             same_rows(inputs[0])
         }
-        "Shape" => shape(node, inputs[0])?,
         "Gather" => gather(node, inputs[0], inputs[1])?,
-        "Unsqueeze" => unsqueeze(inputs[0], inputs[1])?,
         "Reshape" => reshape(inputs[0], inputs[1])?,
-        "Range" => range(&inputs)?,
+        "ReduceSum" => reduce_sum(node, inputs[0], inputs[1])?,
         "MatMul" | "MatMulInteger" => matmul(&inputs)?,
         "Concat" => concat(node, &inputs)?,
         _ => unreachable!("operators are matched above"),
-    })
-}
-
-/// `Shape` of the whole tensor (no `start` or `end`): a vector of its rank.
-fn shape(node: &pb::NodeProto, x: &Known) -> Result<Known, String> {
-    if node
-        .attribute
-        .iter()
-        .any(|a| a.name == "start" || a.name == "end")
-    {
-        return Err("Shape with start or end".into());
-    }
-    Ok(Known {
-        dims: Some(vec![x.rank as i64]),
-        shape_of_rows: x.rows,
-        ..Known::of_rank(1)
-    })
-}
-
-/// `Unsqueeze` by constant axes, each within the output rank, once.
-fn unsqueeze(x: &Known, axes: &Known) -> Result<Known, String> {
-    let axes = axes.ints.as_ref().ok_or("axes are not a constant")?;
-    let out = x.rank + axes.len();
-    let mut seen = vec![false; out];
-    for &a in axes {
-        let i = normalise(a, out).ok_or_else(|| format!("axis {a} outside rank {out}"))?;
-        if std::mem::replace(&mut seen[i], true) {
-            return Err(format!("axis {a} twice"));
-        }
-    }
-    Ok(Known {
-        rows: !seen[0] && x.rows,
-        single: seen[0] || x.single,
-        row_ids: x.row_ids,
-        ..Known::of_rank(out)
     })
 }
 
@@ -418,7 +385,46 @@ fn concat(node: &pb::NodeProto, inputs: &[&Known]) -> Result<Known, String> {
     let a = axis(node, 0, r)?;
     Ok(Known {
         rows: a > 0 && inputs.iter().all(|k| k.rows),
+        padded_edges: a == 0
+            && matches!(inputs, [edges, one] if edges.edge_rows && one.single && r > 0),
         ..Known::of_rank(r)
+    })
+}
+
+/// `ReduceSum` over constant axes, each within the rank, once; `keepdims`
+/// 0 or 1. The rows stay `N` unless the sum is over them.
+fn reduce_sum(node: &pb::NodeProto, x: &Known, axes: &Known) -> Result<Known, String> {
+    let axes = axes.ints.as_ref().ok_or("axes are not a constant")?;
+    if axes.is_empty() {
+        return Err("no axes".into());
+    }
+    let keep = match node.attribute.iter().find(|a| a.name == "keepdims") {
+        None => true,
+        Some(a) if a.r#type == pb::attribute_proto::AttributeType::Int as i32 => match a.i {
+            0 => false,
+            1 => true,
+            other => return Err(format!("keepdims {other}")),
+        },
+        Some(_) => return Err("attribute keepdims is not an integer".into()),
+    };
+    if node
+        .attribute
+        .iter()
+        .any(|a| a.name == "noop_with_empty_axes")
+    {
+        return Err("noop_with_empty_axes".into());
+    }
+    let mut seen = vec![false; x.rank];
+    for &a in axes {
+        let i = normalise(a, x.rank).ok_or_else(|| format!("axis {a} outside rank {}", x.rank))?;
+        if std::mem::replace(&mut seen[i], true) {
+            return Err(format!("axis {a} twice"));
+        }
+    }
+    let rank = if keep { x.rank } else { x.rank - axes.len() };
+    Ok(Known {
+        rows: x.rows && !seen[0],
+        ..Known::of_rank(rank)
     })
 }
 
@@ -444,51 +450,23 @@ fn gather(node: &pb::NodeProto, data: &Known, indices: &Known) -> Result<Known, 
                 return Err(format!("index {bad} outside 0..{len}"));
             }
             Ok(Known {
-                is_n: data.shape_of_rows && values[..] == [0] && indices.rank == 0,
                 rows: a > 0 && data.rows,
                 ..Known::of_rank(rank)
             })
         }
-        None if indices.row_ids && a == 0 && data.rows => Ok(Known::of_rank(rank)),
+        None if indices.row_ids && a == 0 && data.rows => Ok(Known {
+            edge_rows: indices.edge_rows && indices.rank == 1,
+            ..Known::of_rank(rank)
+        }),
+        None if indices.edge_ids && a == 0 && data.padded_edges => Ok(Known {
+            rows: indices.rows,
+            ..Known::of_rank(rank)
+        }),
         None => Err(
-            "indices that are not constant must be row ids (edge_source, \
-                     edge_target, action_rows) into a tensor of N rows"
+            "indices that are not constant must be row ids (edge_source, action_rows) into \
+             a tensor of N rows, or edge ids (incoming_edges) into one of E + 1 rows"
                 .into(),
         ),
-    }
-}
-
-/// `Range`: scalar operands, a constant start and a positive constant step,
-/// and a length tract can allot: with a constant limit, at most
-/// [`MAX_RANGE_LEN`] and not negative (tract asserts it); else the limit is
-/// `N` and the start at most 0. `Range(0, N, 1)` gives row ids, `N` of them.
-fn range(inputs: &[&Known]) -> Result<Known, String> {
-    if inputs.iter().any(|k| k.rank != 0) {
-        return Err("operands are not scalars".into());
-    }
-    let start = inputs[0].constant().ok_or("the start is not a constant")?;
-    let step = inputs[2].constant().ok_or("the step is not a constant")?;
-    if step < 1 {
-        return Err(format!("step {step}"));
-    }
-    match inputs[1].constant() {
-        Some(limit) => {
-            let span = i128::from(limit) - i128::from(start);
-            let len = (span + i128::from(step) - 1).div_euclid(i128::from(step));
-            if !(0..=i128::from(MAX_RANGE_LEN)).contains(&len) {
-                return Err(format!("{len} elements"));
-            }
-            Ok(Known::of_rank(1))
-        }
-        None if inputs[1].is_n && start <= 0 => {
-            let all_rows = start == 0 && step == 1;
-            Ok(Known {
-                rows: all_rows,
-                row_ids: all_rows,
-                ..Known::of_rank(1)
-            })
-        }
-        None => Err("the limit is neither a constant nor the node count".into()),
     }
 }
 
@@ -497,7 +475,7 @@ mod tests {
     use prost::Message;
 
     use super::*;
-    use crate::policy::SHIPPED_MODELS;
+    use crate::policy::{SHIPPED_MODELS, contract};
 
     fn shipped(name: &str) -> pb::ModelProto {
         let (_, bytes) = SHIPPED_MODELS.iter().find(|(n, _)| *n == name).unwrap();
@@ -539,50 +517,108 @@ mod tests {
     }
 
     /// The inputs that made tract 0.23.10 panic under `cargo fuzz`
-    /// (fuzz/regressions/model_load/), rebuilt from a shipped actor.
+    /// (fuzz/regressions/model_load/), rebuilt from a shipped actor, and
+    /// the gathers by the runtime's edge ids.
     #[test]
     fn what_made_tract_panic_is_refused() {
-        // Gather(Shape(node_features), 11): folded without a bounds check.
+        // A constant Gather index past its data: folded without a bounds
+        // check (the fuzzer's was Gather(Shape(node_features), 11)).
         let mut m = shipped("magec-lean");
-        set_constant(&mut m, "Gather", 1, &[11]);
-        refused(&m, "index 11 outside 0..2");
-        // Unsqueeze past the output's rank: tract's shape insert panics.
-        let mut m = shipped("magec-lean");
-        set_constant(&mut m, "Unsqueeze", 1, &[5]);
-        refused(&m, "axis 5 outside rank 2");
+        let zero_row = nodes(&mut m)
+            .iter()
+            .find(|n| n.op_type == "Concat")
+            .unwrap()
+            .input[1]
+            .clone();
+        m.graph.as_mut().unwrap().initializer.push(pb::TensorProto {
+            name: "index11".into(),
+            data_type: DataType::Int64 as i32,
+            dims: vec![1],
+            int64_data: vec![11],
+            ..Default::default()
+        });
+        let g = nodes(&mut m)
+            .iter_mut()
+            .filter(|n| n.op_type == "Gather")
+            .last()
+            .unwrap();
+        g.input = vec![zero_row, "index11".into()];
+        refused(&m, "index 11 outside 0..1");
+        // Format 1's operators (an Unsqueeze past the output's rank, a
+        // Range of negative length made tract panic) are no longer read.
+        for op in ["Unsqueeze", "Range", "Shape", "Equal"] {
+            let mut m = shipped("magec-lean");
+            nodes(&mut m)[1].op_type = op.into();
+            refused(&m, &format!("{op:?} is not one the exporter writes"));
+        }
         // A graph output no node produces: tract indexes a map by its name.
         let mut m = shipped("magec-lean");
         let out = m.graph.as_mut().unwrap().output.last_mut().unwrap();
         out.name.push('x');
         refused(&m, "is produced by no node");
-        // Range(0, N, -1): a negative length, which tract asserts against.
-        let mut m = shipped("magec-lean-int8");
-        set_constant(&mut m, "Range", 2, &[-1]);
-        refused(&m, "step -1");
-        let mut m = shipped("magec-lean");
-        m.graph.as_mut().unwrap().initializer.push(pb::TensorProto {
-            name: "start100".into(),
-            data_type: DataType::Int64 as i32,
-            int64_data: vec![100],
-            ..Default::default()
-        });
-        let r = nodes(&mut m)
-            .iter_mut()
-            .find(|n| n.op_type == "Range")
-            .unwrap();
-        r.input[0] = "start100".into();
-        refused(&m, "the limit is neither a constant nor the node count");
-        // A Gather of the action rows by themselves: indices that are row
-        // ids, but into a tensor of 15 rows, not N; tract's Gather runs off
+        // A Gather of the edge sources by themselves: indices that are row
+        // ids, but into a tensor of E rows, not N; tract's Gather runs off
         // the end of it (an overflow, then a slice index out of bounds).
         let mut m = shipped("magec-lean-int8");
+        let source = contract::INPUTS[contract::EDGE_SOURCE_INPUT];
         let g = nodes(&mut m)
             .iter_mut()
-            .filter(|n| n.op_type == "Gather")
-            .nth(2)
+            .find(|n| n.op_type == "Gather" && n.input[1] == source)
             .unwrap();
         g.input[0] = g.input[1].clone();
         refused(&m, "into a tensor of N rows");
+    }
+
+    /// `incoming_edges` holds edge ids up to `E` inclusive: only a tensor
+    /// of `E` rows with exactly one row appended may be gathered by it, and
+    /// only a sum over its slot axis gives node rows again.
+    #[test]
+    fn edge_ids_index_the_edges_and_one_more_row() {
+        let incoming = contract::INPUTS[contract::INCOMING_EDGES_INPUT];
+        let by_incoming = |m: &mut pb::ModelProto| -> usize {
+            nodes(m)
+                .iter()
+                .position(|n| n.op_type == "Gather" && n.input[1] == incoming)
+                .unwrap()
+        };
+        // Gathered from the edge features themselves: index E is past them.
+        let mut m = shipped("magec-lean");
+        let k = by_incoming(&mut m);
+        nodes(&mut m)[k].input[0] = contract::INPUTS[contract::EDGE_FEATURES_INPUT].into();
+        refused(&m, "or edge ids (incoming_edges) into one of E + 1 rows");
+        // From the node features: N rows, not E + 1.
+        let mut m = shipped("magec-lean");
+        let k = by_incoming(&mut m);
+        nodes(&mut m)[k].input[0] = contract::INPUTS[contract::NODE_FEATURES_INPUT].into();
+        refused(&m, "or edge ids (incoming_edges) into one of E + 1 rows");
+        // Two rows appended instead of one: still refused (it would be safe,
+        // but it is not what the exporter writes, and one row is what the
+        // check can count).
+        let mut m = shipped("magec-lean");
+        let zero_row = nodes(&mut m)
+            .iter()
+            .find(|n| n.op_type == "Concat")
+            .unwrap()
+            .input[1]
+            .clone();
+        let z = initializer_mut(&mut m, &zero_row);
+        z.dims[0] = 2;
+        z.raw_data = [0u8; 16].to_vec();
+        refused(&m, "or edge ids (incoming_edges) into one of E + 1 rows");
+        // A sum over the wrong axis leaves no node rows for the action rows.
+        let mut m = shipped("magec-lean-int8");
+        set_constant(&mut m, "ReduceSum", 1, &[0]);
+        refused(&m, "into a tensor of N rows");
+        let mut m = shipped("magec-lean-int8");
+        set_constant(&mut m, "ReduceSum", 1, &[3]);
+        refused(&m, "axis 3 outside rank 3");
+        let mut m = shipped("magec-lean");
+        let sum = nodes(&mut m)
+            .iter_mut()
+            .find(|n| n.op_type == "ReduceSum")
+            .unwrap();
+        sum.input[1] = incoming.into();
+        refused(&m, "axes are not a constant");
     }
 
     #[test]
@@ -612,8 +648,7 @@ mod tests {
     #[test]
     fn weights_match_their_dimensions() {
         let mut m = shipped("magec-lean");
-        // The first product on a weight (the first of all multiplies the
-        // incidence matrix by the edge features, two computed tensors).
+        // The first product on a weight.
         let g = m.graph.as_ref().unwrap();
         let name = g
             .node

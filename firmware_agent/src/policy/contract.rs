@@ -9,9 +9,18 @@
 //! | `node_features` | f32 | `[N, NODE_FEATURES]` |
 //! | `edge_features` | f32 | `[E, EDGE_FEATURES]` |
 //! | `edge_source` | i64 | `[E]` (rows of `node_features`) |
-//! | `edge_target` | i64 | `[E]` |
+//! | `incoming_edges` | i64 | `[N, S]`: row i's incoming edges, then `E` in each unused slot |
 //! | `action_rows` | i64 | `[G, MAX_DEGREE]` (rows of the action targets) |
 //! | `action_mask` | bool | `[G, MAX_DEGREE]` |
+//!
+//! `incoming_edges` lists, for every row, the edges that end there (indices
+//! into the edge inputs, in edge order), padded with `E`, one past the last
+//! edge: the graph gathers each layer's messages by it from the edges'
+//! messages with one zero row appended, and sums over the slots. `S`, the
+//! slots per row, is the plan's (`Capacity::slots`): the most edges any
+//! row can receive. It replaced version 1's `edge_target`, from which the
+//! graph built an `[N, E]` incidence matrix and multiplied it with every
+//! layer's messages: work that grew with nodes × edges.
 //!
 //! Outputs: `probabilities` and `logits`, both f32 `[G, MAX_DEGREE]`; a
 //! masked slot has probability exactly 0. `G` is the number of graphs laid
@@ -26,7 +35,7 @@ pub const INPUTS: [&str; 6] = [
     "node_features",
     "edge_features",
     "edge_source",
-    "edge_target",
+    "incoming_edges",
     "action_rows",
     "action_mask",
 ];
@@ -34,7 +43,7 @@ pub const INPUTS: [&str; 6] = [
 pub const NODE_FEATURES_INPUT: usize = 0;
 pub const EDGE_FEATURES_INPUT: usize = 1;
 pub const EDGE_SOURCE_INPUT: usize = 2;
-pub const EDGE_TARGET_INPUT: usize = 3;
+pub const INCOMING_EDGES_INPUT: usize = 3;
 pub const ACTION_ROWS_INPUT: usize = 4;
 pub const ACTION_MASK_INPUT: usize = 5;
 
@@ -43,8 +52,9 @@ pub const OUTPUTS: [&str; 2] = ["probabilities", "logits"];
 
 /// Metadata keys (ONNX `metadata_props`).
 pub const KEY_FORMAT: &str = "magec.format";
-/// Value of [`KEY_FORMAT`] for an actor file.
-pub const FORMAT_ACTOR: &str = "magec-actor-1";
+/// Value of [`KEY_FORMAT`] for an actor file of this contract (version 1
+/// files took `edge_target`; re-export them from their checkpoint).
+pub const FORMAT_ACTOR: &str = "magec-actor-2";
 /// The observation contract's version (`observation::OBSERVATION_VERSION`).
 pub const KEY_OBSERVATION_VERSION: &str = "magec.observation_version";
 /// Action slots (`map::MAX_DEGREE`).

@@ -6,9 +6,11 @@
 //! sizes ([`Capacity`]: this map's nodes plus one agent node per fleet member
 //! and one spare row, and every directed edge those can have), so the input
 //! tensors are allocated once and each decision only overwrites them.
-//! Padding is exact, not approximate: unused rows have zero features, and
-//! unused edges are self-loops on the spare row, so their messages land on a
-//! row no action reads, and every real row sees exactly its real edges.
+//! Padding is exact, not approximate: unused rows have zero features,
+//! unused edges are self-loops on the spare row that no row lists as
+//! incoming, and every row's unused incoming slots point at the zero row the
+//! graph appends to the messages ([`incoming_edges`]), so every real row
+//! sums exactly its real edges.
 
 mod check;
 mod model;
@@ -68,21 +70,77 @@ pub struct Capacity {
     pub nodes: usize,
     /// Directed edges.
     pub edges: usize,
+    /// Incoming-edge slots per row (`S` of `incoming_edges`).
+    pub slots: usize,
 }
 
 impl Capacity {
     /// Room for any observation on `map` with up to `agents` agent nodes
     /// (the ego and its peers): every map edge both ways, and per agent node
     /// its link to the node it stands at and to that node's neighbours (an
-    /// agent on an edge has two links, never more), both ways.
+    /// agent on an edge has two links, never more), both ways. So a map
+    /// node receives at most its degree plus one link per agent, and an
+    /// agent node at most `1 + max_degree`.
     pub fn for_map(map: &Map, agents: usize) -> Capacity {
         let n = map.node_count();
         let max_degree = (0..n).map(|u| map.degree(u as u16)).max().unwrap_or(0);
+        let links = 1 + max_degree.max(1);
         Capacity {
             nodes: n + agents + 1,
-            edges: 2 * map.edge_count() + 2 * agents * (1 + max_degree.max(1)),
+            edges: 2 * map.edge_count() + 2 * agents * links,
+            slots: (max_degree + agents).max(links),
         }
     }
+}
+
+/// Writes `table`, `[rows, slots]` row-major, the `incoming_edges` input:
+/// row i's slots hold the edges whose target is row i, in edge order, then
+/// `pad` (one past the plan's last edge). `filled` is scratch of at least
+/// `rows` entries. Fails, leaving the table unspecified, if a target is not
+/// a row or a row receives more than `slots` edges.
+pub fn incoming_edges(
+    targets: &[i64],
+    rows: usize,
+    slots: usize,
+    pad: i64,
+    table: &mut [i64],
+    filled: &mut [usize],
+) -> Result<(), PolicyError> {
+    if table.len() != rows * slots || filled.len() < rows {
+        return Err(PolicyError::Observation(format!(
+            "an incoming-edge table of {} slots for {rows} rows of {slots}",
+            table.len()
+        )));
+    }
+    table.fill(pad);
+    filled[..rows].fill(0);
+    for (e, &t) in targets.iter().enumerate() {
+        let row = usize::try_from(t)
+            .ok()
+            .filter(|&r| r < rows)
+            .ok_or_else(|| PolicyError::Observation(format!("edge {e} ends at row {t}")))?;
+        let slot = filled[row];
+        if slot == slots {
+            return Err(PolicyError::Observation(format!(
+                "row {row} receives more than the plan's {slots} edges"
+            )));
+        }
+        table[row * slots + slot] = e as i64;
+        filled[row] += 1;
+    }
+    Ok(())
+}
+
+/// The most edges any of `rows` rows receives (at least 1): the slots a
+/// table for exactly these edges needs.
+pub fn most_incoming(targets: &[i64], rows: usize) -> usize {
+    let mut count = vec![0usize; rows];
+    for &t in targets {
+        if let Some(c) = usize::try_from(t).ok().and_then(|r| count.get_mut(r)) {
+            *c += 1;
+        }
+    }
+    count.into_iter().max().unwrap_or(0).max(1)
 }
 
 /// Why a model cannot be loaded or run.
@@ -166,6 +224,8 @@ pub struct Policy {
     /// second reference during a run and drops it at its end, so the next
     /// decision can write them again without allocating.
     inputs: [Arc<Tensor>; 6],
+    /// Scratch of [`incoming_edges`], one count per row.
+    filled: Vec<usize>,
     probabilities: [f32; MAX_DEGREE],
     selection: Selection,
     rng: ChaCha8Rng,
@@ -183,7 +243,11 @@ impl std::fmt::Debug for Policy {
 impl Policy {
     /// Allocates the state and the input tensors.
     pub fn new(model: Arc<Model>, selection: Selection) -> Result<Policy, PolicyError> {
-        let Capacity { nodes, edges } = model.capacity();
+        let Capacity {
+            nodes,
+            edges,
+            slots,
+        } = model.capacity();
         let state =
             TypedSimpleState::new(&model.plan).map_err(|e| PolicyError::Run(format!("{e:#}")))?;
         let zeros = |dt: DatumType, shape: &[usize]| {
@@ -193,7 +257,7 @@ impl Policy {
             zeros(DatumType::F32, &[nodes, NODE_FEATURES]),
             zeros(DatumType::F32, &[edges, EDGE_FEATURES]),
             zeros(DatumType::I64, &[edges]),
-            zeros(DatumType::I64, &[edges]),
+            zeros(DatumType::I64, &[nodes, slots]),
             zeros(DatumType::I64, &[1, MAX_DEGREE]),
             zeros(DatumType::Bool, &[1, MAX_DEGREE]),
         ];
@@ -205,6 +269,7 @@ impl Policy {
             model,
             state,
             inputs,
+            filled: vec![0; nodes],
             probabilities: [0.0; MAX_DEGREE],
             selection,
             rng: ChaCha8Rng::seed_from_u64(seed),
@@ -270,6 +335,7 @@ impl Policy {
         let Capacity {
             nodes: cap_n,
             edges: cap_e,
+            slots,
         } = self.model.capacity();
         let edges = obs.edge_source.len();
         let misfit = |what: String| Err(PolicyError::Observation(what));
@@ -300,7 +366,7 @@ impl Policy {
             return misfit("an edge end or action row is not a row of the observation".into());
         }
         let spare = (cap_n - 1) as i64;
-        let [nf, ef, src, tgt, rows, mask] = &mut self.inputs;
+        let [nf, ef, src, incoming, rows, mask] = &mut self.inputs;
         let run_err = |e: TractError| PolicyError::Run(format!("{e:#}"));
         write(nf, |t: &mut [f32]| {
             t[..obs.node_features.len()].copy_from_slice(obs.node_features);
@@ -312,13 +378,16 @@ impl Policy {
             t[obs.edge_features.len()..].fill(0.0);
         })
         .map_err(run_err)?;
-        for (t, real) in [(src, obs.edge_source), (tgt, obs.edge_target)] {
-            write(t, |t: &mut [i64]| {
-                t[..edges].copy_from_slice(real);
-                t[edges..].fill(spare);
-            })
-            .map_err(run_err)?;
-        }
+        write(src, |t: &mut [i64]| {
+            t[..edges].copy_from_slice(obs.edge_source);
+            t[edges..].fill(spare);
+        })
+        .map_err(run_err)?;
+        let filled = &mut self.filled;
+        write(incoming, |t: &mut [i64]| {
+            incoming_edges(obs.edge_target, cap_n, slots, cap_e as i64, t, filled)
+        })
+        .map_err(run_err)??;
         write(rows, |t: &mut [i64]| t.copy_from_slice(obs.action_rows)).map_err(run_err)?;
         write(mask, |t: &mut [bool]| t.copy_from_slice(obs.action_mask)).map_err(run_err)?;
         Ok(())

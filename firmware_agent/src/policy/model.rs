@@ -175,7 +175,11 @@ fn read_info(
         return Err(PolicyError::Metadata {
             origin: origin.to_string(),
             key: contract::KEY_FORMAT,
-            problem: format!("{format:?}, expected {:?}", contract::FORMAT_ACTOR),
+            problem: format!(
+                "{format:?}, expected {:?} (a file of another actor contract: re-export it from \
+                 its checkpoint with this build's model-export)",
+                contract::FORMAT_ACTOR
+            ),
         });
     }
     let observation_version = number(contract::KEY_OBSERVATION_VERSION)?;
@@ -228,7 +232,7 @@ const INPUT_TYPES: [(pb::tensor_proto::DataType, usize); 6] = [
     (pb::tensor_proto::DataType::Float, 2),
     (pb::tensor_proto::DataType::Float, 2),
     (pb::tensor_proto::DataType::Int64, 1),
-    (pb::tensor_proto::DataType::Int64, 1),
+    (pb::tensor_proto::DataType::Int64, 2),
     (pb::tensor_proto::DataType::Int64, 2),
     (pb::tensor_proto::DataType::Bool, 2),
 ];
@@ -306,13 +310,13 @@ fn check_interface(proto: &pb::ModelProto, origin: &str) -> Result<(), PolicyErr
 
 /// tract: bind the inputs to the padded sizes, type, optimise, plan.
 fn optimise(proto: &pb::ModelProto, capacity: Capacity) -> TractResult<Arc<TypedSimplePlan>> {
-    let (n, e) = (capacity.nodes, capacity.edges);
+    let (n, e, s) = (capacity.nodes, capacity.edges, capacity.slots);
     let mut model = tract_onnx::onnx().model_for_proto_model(proto)?;
     let facts = [
         f32::fact([n, NODE_FEATURES]),
         f32::fact([e, EDGE_FEATURES]),
         i64::fact([e]),
-        i64::fact([e]),
+        i64::fact([n, s]),
         i64::fact([1, MAX_DEGREE]),
         bool::fact([1, MAX_DEGREE]),
     ];

@@ -4,10 +4,11 @@
 //! (`firmware_agent::policy::contract`).
 //!
 //! The graph computes exactly [`Actor::forward`] followed by a softmax:
-//! per message-passing layer `ReLU([h | T·f]·[W_r; W_edge] + b +
-//! T·Gather(h·W_node, source))`, `T` the `[N, E]` target incidence matrix
-//! (the sum over incoming edges that training does with a scatter-add) and
-//! `f` the edge features (see `Writer::message_passing`); the layers'
+//! per message-passing layer `ReLU([h | Σf]·[W_r; W_edge] + b +
+//! Σ Gather(h·W_node, source))`, `Σ` the sum over each node's incoming
+//! edges (the scatter-add of training, here a gather by the
+//! `incoming_edges` table and a sum over its slots) and `f` the edge
+//! features (see `Writer::message_passing`); the layers'
 //! outputs at the action rows, concatenated and projected (JK); the scorer
 //! MLP; the masked scores through the selector's Linear → ReLU →
 //! `LayerNormalization` blocks; the head; masked slots set to
@@ -118,11 +119,11 @@ pub fn actor_graph(
     let ef =
         w.g.input(names[1], DataType::Float, &[e, Dim::Fixed(EDGE_FEATURES)]);
     let source = w.g.input(names[2], DataType::Int64, &[e]);
-    let target = w.g.input(names[3], DataType::Int64, &[e]);
+    let incoming = w.g.input(names[3], DataType::Int64, &[n, Dim::Named("S")]);
     let rows = w.g.input(names[4], DataType::Int64, &[g, slots]);
     let mask = w.g.input(names[5], DataType::Bool, &[g, slots]);
 
-    let layer_outputs = w.message_passing(actor, &nf, &ef, &source, &target)?;
+    let layer_outputs = w.message_passing(actor, &nf, &ef, &source, &incoming)?;
 
     // Jumping knowledge at the action rows (row-wise, so gather first).
     let flat = w.g.i64s("shape", &[1], &[-1]);
@@ -221,44 +222,40 @@ struct Writer<'a> {
 impl Writer<'_> {
     /// The message-passing layers' outputs, `[N, hidden]` each.
     ///
-    /// The sum of each node's incoming messages is a product with the
-    /// target incidence matrix `T`, `[N, E]` (1 where edge e ends at node i),
-    /// built once per decision: tract's `ScatterElements` walks the messages
-    /// one element at a time with dynamic indices, and its summing
-    /// `ScatterND` costs about 0.5 µs per edge (measured: 4 × the product on
-    /// Cumberland). A layer's incoming sum `T·(Gather(h·W_node, source) +
-    /// f·W_edge)` is `T·Gather(h·W_node, source) + (T·f)·W_edge`: the edge
-    /// features are summed per node once (`tf`, `[N, EDGE_FEATURES]`) and
-    /// their product joins the root's, `[h | tf]·[W_root; W_edge]`, so no
-    /// layer multiplies every edge by a two-row weight (that product took
-    /// 30 µs a layer of the 340 µs the plan's nodes took on Cumberland:
-    /// the `decision` bench's profile, 2026-12-20).
+    /// The sum of each node's incoming messages gathers the edges' messages,
+    /// with one zero row appended, by `incoming_edges` (`[N, S]`, edge ids,
+    /// `E` for an unused slot) and sums over the slots: `N·S` rows copied
+    /// and added per layer. Format 1 multiplied an `[N, E]` incidence matrix
+    /// with the messages instead (`N·E` multiply-adds per column), which
+    /// took most of a decision on a 200-node map; tract's `ScatterElements`
+    /// walks the messages one element at a time with dynamic indices, and
+    /// its summing `ScatterND` cost about 0.5 µs per edge. A layer's
+    /// incoming sum `Σ(Gather(h·W_node, source) + f·W_edge)` is
+    /// `ΣGather(h·W_node, source) + (Σf)·W_edge`: the edge features are
+    /// summed per node once (`tf`, `[N, EDGE_FEATURES]`) and their product
+    /// joins the root's, `[h | tf]·[W_root; W_edge]`, so no layer multiplies
+    /// every edge by a two-row weight.
     fn message_passing(
         &mut self,
         actor: &Actor,
         nf: &str,
         ef: &str,
         source: &str,
-        target: &str,
+        incoming: &str,
     ) -> Result<Vec<String>, ExportError> {
-        let zero = self.g.i64s("c", &[], &[0]);
-        let one = self.g.i64s("c", &[], &[1]);
-        let axis0 = self.g.i64s("c", &[1], &[0]);
-        let axis1 = self.g.i64s("c", &[1], &[1]);
-        let shape = self.g.op("Shape", &[nf], &[]);
-        let n_rows = self
-            .g
-            .op("Gather", &[&shape, &zero], &[Attr::Int("axis", 0)]);
-        let row_ids = self.g.op("Range", &[&zero, &n_rows, &one], &[]);
-        let row_col = self.g.op("Unsqueeze", &[&row_ids, &axis1], &[]);
-        let target_row = self.g.op("Unsqueeze", &[target, &axis0], &[]);
-        let ends_here = self.g.op("Equal", &[&row_col, &target_row], &[]);
-        let incidence = self.g.op(
-            "Cast",
-            &[&ends_here],
-            &[Attr::Int("to", DataType::Float as i64)],
-        );
-        let tf = self.g.op("MatMul", &[&incidence, ef], &[]);
+        let slots = self.g.i64s("c", &[1], &[1]);
+        // One zero row per width (the edge features', the messages').
+        let mut zeros: Vec<(usize, String)> = Vec::new();
+        let mut zero_row = |g: &mut Graph, width: usize| match zeros.iter().find(|z| z.0 == width) {
+            Some((_, name)) => name.clone(),
+            None => {
+                let name = g.f32s("z", &[1, width], &vec![0.0; width]);
+                zeros.push((width, name.clone()));
+                name
+            }
+        };
+        let zero = zero_row(&mut self.g, EDGE_FEATURES);
+        let tf = self.sum_incoming(ef, &zero, incoming, &slots);
         let mut h = nf.to_string();
         let mut outputs = Vec::with_capacity(actor.layers.len());
         for layer in &actor.layers {
@@ -268,12 +265,31 @@ impl Writer<'_> {
             let messages = self
                 .g
                 .op("Gather", &[&node, source], &[Attr::Int("axis", 0)]);
-            let incoming = self.g.op("MatMul", &[&incidence, &messages], &[]);
-            let summed = self.g.op("Add", &[&root, &incoming], &[]);
+            let [_, width] = layer.lin_node.weight.val().dims();
+            let zero = zero_row(&mut self.g, width);
+            let summed_in = self.sum_incoming(&messages, &zero, incoming, &slots);
+            let summed = self.g.op("Add", &[&root, &summed_in], &[]);
             h = self.g.op("Relu", &[&summed], &[]);
             outputs.push(h.clone());
         }
         Ok(outputs)
+    }
+
+    /// `[N, width]`: per row, the sum of `per_edge` (`[E, width]`) over the
+    /// row's incoming edges; `zero` is a `[1, width]` zero row, `slots` the
+    /// constant axis `[1]`.
+    fn sum_incoming(&mut self, per_edge: &str, zero: &str, incoming: &str, slots: &str) -> String {
+        let padded = self
+            .g
+            .op("Concat", &[per_edge, zero], &[Attr::Int("axis", 0)]);
+        let per_slot = self
+            .g
+            .op("Gather", &[&padded, incoming], &[Attr::Int("axis", 0)]);
+        self.g.op(
+            "ReduceSum",
+            &[&per_slot, slots],
+            &[Attr::Int("keepdims", 0)],
+        )
     }
 
     /// `[h | tf]·[W_root; W_edge] + b`: the root's weight as stored for

@@ -7,6 +7,7 @@
 
 use firmware_agent::map::MAX_DEGREE;
 use firmware_agent::observation::{EDGE_FEATURES, NODE_FEATURES};
+use firmware_agent::policy;
 use tract_onnx::prelude::*;
 
 use super::{ExportError, Mode, actor_graph, contract};
@@ -161,6 +162,18 @@ pub fn calibrate(
 pub fn run_batch(plan: &Arc<TypedSimplePlan>, obs: &ObsBatch) -> Result<Vec<Vec<f32>>, String> {
     validate_batch(obs).map_err(|e| e.to_string())?;
     let edges = obs.edge_source.len();
+    let slots = policy::most_incoming(&obs.edge_target, obs.nodes);
+    let mut incoming = vec![0i64; obs.nodes * slots];
+    let mut filled = vec![0usize; obs.nodes];
+    policy::incoming_edges(
+        &obs.edge_target,
+        obs.nodes,
+        slots,
+        edges as i64,
+        &mut incoming,
+        &mut filled,
+    )
+    .map_err(|e| e.to_string())?;
     let t = |r: TractResult<Tensor>| r.map_err(|e| format!("{e:#}"));
     let inputs: TVec<TValue> = tvec![
         t(Tensor::from_shape(
@@ -174,7 +187,7 @@ pub fn run_batch(plan: &Arc<TypedSimplePlan>, obs: &ObsBatch) -> Result<Vec<Vec<
         ))?
         .into(),
         t(Tensor::from_shape(&[edges], &obs.edge_source))?.into(),
-        t(Tensor::from_shape(&[edges], &obs.edge_target))?.into(),
+        t(Tensor::from_shape(&[obs.nodes, slots], &incoming))?.into(),
         t(Tensor::from_shape(
             &[obs.graphs, MAX_DEGREE],
             &obs.action_rows

@@ -14,8 +14,8 @@
 //!    the `N` rows once and only an `E × H` gather and a cheap `E × 2 · 2 × H`
 //!    product run per edge; the messages are added row by row onto the root
 //!    term at their target rows (`select_assign` with `Add`; the exported
-//!    graph sums them with the target incidence matrix instead, see
-//!    `export`). Mathematically this is exactly `lin_l(Σ concat) +
+//!    graph gathers them by a table of each row's incoming edges and sums
+//!    over its slots instead, see `export`). Mathematically this is exactly `lin_l(Σ concat) +
 //!    lin_r(h)`.
 //!    *Reference quirk (§7.3) not reproduced:* the reference overwrote the
 //!    last two channels of the hidden state with the edge features in layers
