@@ -196,10 +196,36 @@ pub struct TrainConfig {
     /// in lock-step with its own sampling stream). Results depend on it, so
     /// it is part of the configuration; 1 collects on the calling thread.
     pub rollout_threads: usize,
+    /// The actor's sizes where they differ from the preset's.
+    pub actor: ActorSection,
     pub env: EnvSection,
     pub graphs: GraphConfig,
     pub ppo: PpoSection,
     pub validation: ValidationSection,
+}
+
+/// Overrides of the preset's actor sizes (`crate::model::ActorConfig`);
+/// each absent field keeps the preset's. An actor that differs from both
+/// presets is exported as preset `custom`.
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ActorSection {
+    pub layers: Option<usize>,
+    pub hidden: Option<usize>,
+    pub mlp_hidden: Option<usize>,
+    pub mlp_layers: Option<usize>,
+}
+
+impl ActorSection {
+    /// `preset` with these overrides.
+    pub fn apply(&self, preset: crate::model::ActorConfig) -> crate::model::ActorConfig {
+        crate::model::ActorConfig {
+            layers: self.layers.unwrap_or(preset.layers),
+            hidden: self.hidden.unwrap_or(preset.hidden),
+            mlp_hidden: self.mlp_hidden.unwrap_or(preset.mlp_hidden),
+            mlp_layers: self.mlp_layers.unwrap_or(preset.mlp_layers),
+        }
+    }
 }
 
 /// The validation set (`crate::validation`): synthetic graphs of the
@@ -242,6 +268,7 @@ impl Default for TrainConfig {
             eval_every: 10,
             checkpoint_every: 5,
             rollout_threads: 2,
+            actor: ActorSection::default(),
             env: EnvSection::default(),
             graphs: GraphConfig::default(),
             ppo: PpoSection::default(),
@@ -305,6 +332,14 @@ impl TrainConfig {
         }
         if self.rollout_threads == 0 {
             return bad("rollout_threads", "must be at least 1");
+        }
+        if let Some(preset) = crate::model::Preset::parse(&self.preset)
+            && let Err(e) = self
+                .actor
+                .apply(crate::model::ActorConfig::preset(preset))
+                .validate()
+        {
+            return bad("actor", &e.to_string());
         }
         if self.updates == 0 || self.episodes_per_update == 0 {
             return bad("updates", "and episodes_per_update must be at least 1");
@@ -412,6 +447,25 @@ mod tests {
             let path = format!("{}/configs/{name}.toml", env!("CARGO_MANIFEST_DIR"));
             TrainConfig::load(&path).unwrap_or_else(|e| panic!("{e}"));
         }
+    }
+
+    #[test]
+    fn actor_sizes_override_the_preset() {
+        let cfg = TrainConfig::parse("x.toml", "[actor]\nlayers = 5\nhidden = 48").unwrap();
+        let actor = cfg.actor.apply(crate::model::ActorConfig::lean());
+        assert_eq!((actor.layers, actor.hidden), (5, 48));
+        assert_eq!(
+            actor.mlp_hidden,
+            crate::model::ActorConfig::lean().mlp_hidden
+        );
+        let e = TrainConfig::parse("x.toml", "[actor]\nlayers = 0")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("actor") && e.contains("layers"), "{e}");
+        let e = TrainConfig::parse("x.toml", "[actor]\ndepth = 3")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("depth"), "{e}");
     }
 
     #[test]

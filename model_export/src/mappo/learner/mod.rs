@@ -199,7 +199,7 @@ impl Learner {
             ..PpoConfig::preset(preset)
         };
         Learner::with_configs(
-            ActorConfig::preset(preset),
+            cfg.actor.apply(ActorConfig::preset(preset)),
             CriticConfig::preset(preset),
             ppo,
             state_dim,
