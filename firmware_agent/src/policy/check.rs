@@ -504,6 +504,12 @@ mod tests {
         t.int64_data = values.to_vec();
     }
 
+    /// The zero row the first `Concat` appends to the edge features.
+    fn first_zero_row(m: &mut pb::ModelProto) -> String {
+        let concat = nodes(m).iter().find(|n| n.op_type == "Concat").unwrap();
+        concat.input[1].clone()
+    }
+
     fn refused(m: &pb::ModelProto, expected: &str) {
         let e = check_graph(m).unwrap_err();
         assert!(e.contains(expected), "{e}");
@@ -524,12 +530,7 @@ mod tests {
         // A constant Gather index past its data: folded without a bounds
         // check (the fuzzer's was Gather(Shape(node_features), 11)).
         let mut m = shipped("magec-lean");
-        let zero_row = nodes(&mut m)
-            .iter()
-            .find(|n| n.op_type == "Concat")
-            .unwrap()
-            .input[1]
-            .clone();
+        let zero_row = first_zero_row(&mut m);
         m.graph.as_mut().unwrap().initializer.push(pb::TensorProto {
             name: "index11".into(),
             data_type: DataType::Int64 as i32,
@@ -595,12 +596,7 @@ mod tests {
         // but it is not what the exporter writes, and one row is what the
         // check can count).
         let mut m = shipped("magec-lean");
-        let zero_row = nodes(&mut m)
-            .iter()
-            .find(|n| n.op_type == "Concat")
-            .unwrap()
-            .input[1]
-            .clone();
+        let zero_row = first_zero_row(&mut m);
         let z = initializer_mut(&mut m, &zero_row);
         z.dims[0] = 2;
         z.raw_data = [0u8; 16].to_vec();
