@@ -163,10 +163,12 @@ fn report(map_name: &str, peak: f64) -> Setup {
         max_agents: AGENTS,
     });
     println!(
-        "decision/{map_name}-{AGENTS}: {} map nodes, plan {} rows × {} edges, {STATES} states",
+        "decision/{map_name}-{AGENTS}: {} map nodes, plan {} rows × {} edges × {} incoming \
+         slots, {STATES} states",
         map.node_count(),
         capacity.nodes,
-        capacity.edges
+        capacity.edges,
+        capacity.slots
     );
 
     let sizes: Vec<u64> = MODELS

@@ -196,7 +196,10 @@ pub struct TrainConfig {
     /// in lock-step with its own sampling stream). Results depend on it, so
     /// it is part of the configuration; 1 collects on the calling thread.
     pub rollout_threads: usize,
-    /// The actor's sizes where they differ from the preset's.
+    /// The actor's sizes where they differ from the preset's. Not written
+    /// when empty, so that a run's saved `config.toml` from before this
+    /// section existed still matches on `--resume` (which compares the text).
+    #[serde(skip_serializing_if = "ActorSection::is_empty")]
     pub actor: ActorSection,
     pub env: EnvSection,
     pub graphs: GraphConfig,
@@ -217,6 +220,11 @@ pub struct ActorSection {
 }
 
 impl ActorSection {
+    /// No override.
+    pub fn is_empty(&self) -> bool {
+        *self == ActorSection::default()
+    }
+
     /// `preset` with these overrides.
     pub fn apply(&self, preset: crate::model::ActorConfig) -> crate::model::ActorConfig {
         crate::model::ActorConfig {
@@ -449,6 +457,20 @@ mod tests {
         }
     }
 
+    /// The shipped policy's committed run (models/magec-lean.md) resumes:
+    /// `train --resume` compares its saved config.toml with the config's
+    /// serialisation as text, so a new config field must not change that
+    /// text for configs that do not use it.
+    #[test]
+    fn the_committed_lean_run_still_resumes() {
+        let dir = env!("CARGO_MANIFEST_DIR");
+        let cfg = TrainConfig::load(&format!("{dir}/configs/lean.toml")).unwrap();
+        let saved =
+            std::fs::read_to_string(format!("{dir}/../models/training/lean-v2/config.toml"))
+                .unwrap();
+        assert_eq!(toml::to_string(&cfg).unwrap(), saved);
+    }
+
     #[test]
     fn actor_sizes_override_the_preset() {
         let cfg = TrainConfig::parse("x.toml", "[actor]\nlayers = 5\nhidden = 48").unwrap();
@@ -458,6 +480,15 @@ mod tests {
             actor.mlp_hidden,
             crate::model::ActorConfig::lean().mlp_hidden
         );
+        // Written only when it overrides something (runs saved before the
+        // section existed resume on their config text).
+        let text = toml::to_string(&cfg).unwrap();
+        assert!(
+            text.contains("[actor]") && text.contains("layers = 5"),
+            "{text}"
+        );
+        let plain = toml::to_string(&TrainConfig::default()).unwrap();
+        assert!(!plain.contains("[actor]"), "{plain}");
         let e = TrainConfig::parse("x.toml", "[actor]\nlayers = 0")
             .unwrap_err()
             .to_string();
