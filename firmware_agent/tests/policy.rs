@@ -169,16 +169,22 @@ fn undecodable_bytes_are_typed_errors() {
     );
 }
 
-#[test]
-fn another_observation_version_is_refused() {
+/// Loading the shipped f32 file with metadata `key` set to `value`: the
+/// error it must give.
+fn load_with_metadata(key: &str, value: &str) -> PolicyError {
     let mut proto = shipped_proto();
     let entry = proto
         .metadata_props
         .iter_mut()
-        .find(|p| p.key == contract::KEY_OBSERVATION_VERSION)
-        .expect("the shipped file records its observation version");
-    entry.value = "999".into();
-    let err = load_bytes(&proto.encode_to_vec()).unwrap_err();
+        .find(|p| p.key == key)
+        .unwrap_or_else(|| panic!("the shipped file records {key}"));
+    entry.value = value.into();
+    load_bytes(&proto.encode_to_vec()).unwrap_err()
+}
+
+#[test]
+fn another_observation_version_is_refused() {
+    let err = load_with_metadata(contract::KEY_OBSERVATION_VERSION, "999");
     match &err {
         PolicyError::ObservationVersion { found, .. } => assert_eq!(*found, 999),
         other => panic!("expected ObservationVersion, got {other:?}"),
@@ -189,14 +195,7 @@ fn another_observation_version_is_refused() {
 
 #[test]
 fn a_file_of_the_first_actor_format_is_refused() {
-    let mut proto = shipped_proto();
-    let entry = proto
-        .metadata_props
-        .iter_mut()
-        .find(|p| p.key == contract::KEY_FORMAT)
-        .unwrap();
-    entry.value = "magec-actor-1".into();
-    let err = load_bytes(&proto.encode_to_vec()).unwrap_err();
+    let err = load_with_metadata(contract::KEY_FORMAT, "magec-actor-1");
     match &err {
         PolicyError::Metadata { key, .. } => assert_eq!(*key, contract::KEY_FORMAT),
         other => panic!("expected Metadata, got {other:?}"),

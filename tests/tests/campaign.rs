@@ -51,6 +51,16 @@ const SCENARIO: [&str; 14] = [
 /// seconds (module documentation).
 const REVISIT_BOUND_S: f64 = 240.0;
 
+/// Most time from a restart until the restarted agent's belief has caught
+/// up from its peers' digests (sent every 10 s), seconds: nine digest
+/// periods, in both campaigns. Measured with the cyclic fleet: 42 s when a
+/// loss burst overlapped, 62.9 s in a `.ci/run` of 2026-12-23 (agent 2,
+/// restarted at 85.6 s; the bound was six periods then); with the digests
+/// not merged (`Belief::merge_digest` broken on purpose) the agent had not
+/// caught up by the end of the 600 s run. MAGEC's campaign (10 % delivered)
+/// shares the bound; it was not measured apart when the bound moved.
+const CATCH_UP_S: f64 = 90.0;
+
 /// One test of this file at a time, each held for its whole body: two
 /// fleets of seven processes at 20× on two cores would slow each other past
 /// their timing, and so would one test's replays (six agents deciding
@@ -179,20 +189,16 @@ fn the_fleet_recovers_from_the_fault_campaign() {
         // Its belief digests were recorded and compared with the truth.
         assert!(r["belief"]["digests"].as_u64().unwrap() >= 10, "{r:#}");
         assert!(r["belief"]["first_error_s"].is_number(), "{r:#}");
-        // It recovered its belief from the peers' digests (sent every 10 s)
-        // within nine digest periods, and spread nothing false: the peers'
-        // beliefs ran at most a few seconds ahead of the truth (clock skew,
-        // not a restart's "every node just visited"). Measured: 42 s when a
-        // loss burst overlapped, 62.9 s in a `.ci/run` of 2026-12-23 (agent
-        // 2, restarted at 85.6 s; the bound was six periods then); with the
-        // digests not merged (`Belief::merge_digest` broken on purpose) the
-        // agent had not caught up by the end of the 600 s run.
+        // It recovered its belief from the peers' digests within
+        // CATCH_UP_S, and spread nothing false: the peers' beliefs ran at
+        // most a few seconds ahead of the truth (clock skew, not a
+        // restart's "every node just visited").
         let caught_up = f(&r["belief"]["caught_up_after_s"]);
         eprintln!(
             "agent {} caught up {caught_up:.1} s after its restart",
             r["agent"]
         );
-        assert!(caught_up <= 90.0, "{r:#}");
+        assert!(caught_up <= CATCH_UP_S, "{r:#}");
         assert!(f(&r["belief"]["peers_ahead_peak_s"]) < 5.0, "{r:#}");
     }
 
@@ -311,7 +317,7 @@ fn magec_recovers_from_the_fault_campaign_through_its_messages() {
             "magec: agent {} caught up {caught_up:.1} s after its restart",
             r["agent"]
         );
-        assert!(caught_up <= 90.0, "{r:#}");
+        assert!(caught_up <= CATCH_UP_S, "{r:#}");
     }
     for b in c["blackouts"].as_array().unwrap() {
         assert!(
