@@ -196,6 +196,12 @@ impl IdlenessTracker {
         self.t - self.last_visit[node]
     }
 
+    /// The integral of the mean idleness from t = 0 to now, s² (its time
+    /// average is the time-averaged idleness).
+    pub fn mean_idleness_integral(&self) -> f64 {
+        self.integral / self.n
+    }
+
     /// Mean idleness over all nodes now.
     pub fn mean_idleness(&self) -> f64 {
         self.sum / self.n

@@ -12,7 +12,7 @@ use serde::{Deserialize, Serialize};
 use firmware_agent::inform::{InformationModel, LossNotices};
 use firmware_agent::map::Family;
 
-use crate::env::EnvConfig;
+use crate::env::{EnvConfig, Reward};
 
 /// The training graphs: each graph's family is drawn uniformly from
 /// `families`, its node count log-uniformly from `min_nodes..=max_nodes`
@@ -78,6 +78,11 @@ pub struct EnvSection {
     pub episode_s: f64,
     pub episode_cover_factor: f64,
     pub episode_max_s: f64,
+    /// `visit` (the paper's, the default) or `fleet` (`env::Reward`). Not
+    /// written when it is the default, so that saved configs from before
+    /// it existed still match on `--resume`.
+    #[serde(skip_serializing_if = "Reward::is_visit")]
+    pub reward: Reward,
     pub alpha: f64,
     pub beta: f64,
     /// Belief digests every this many seconds (0: none), through the lossy
@@ -104,6 +109,7 @@ impl Default for EnvSection {
             episode_s: 600.0,
             episode_cover_factor: 0.0,
             episode_max_s: 3600.0,
+            reward: e.reward,
             alpha: e.alpha,
             beta: e.beta,
             digest_period_s: e.info.digest_period_s.unwrap_or(0.0),
@@ -122,6 +128,7 @@ impl EnvSection {
             burst: None,
             episode_s: self.episode_s,
             attrition_s: Vec::new(),
+            reward: self.reward,
             alpha: self.alpha,
             beta: self.beta,
             info: InformationModel {

@@ -11,7 +11,11 @@
 //! - terminal, at the end of the episode, to every agent still alive:
 //!   `β · t / (mean_u I_u + ε)`, `t` the episode's length in seconds.
 //!
-//! α = 1 and β = 0.5 as in the paper. The reference ran every agent in
+//! α = 1 and β = 0.5 as in the paper. That is [`Reward::Visit`]; the
+//! alternative [`Reward::Fleet`] gives every agent the objective itself,
+//! the fleet's mean idleness over its transition, normalised by what the
+//! fleet can reach (see [`Reward`]).
+//! The reference ran every agent in
 //! lock-step and stored forced "keep going" actions for agents in the middle
 //! of an edge; the paper names that a limitation, and here there are none.
 //!
@@ -40,6 +44,31 @@ use rand_chacha::ChaCha8Rng;
 /// Avoids dividing by a zero mean idleness.
 const EPS: f64 = 1e-8;
 
+/// What a closed transition earns.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Reward {
+    /// The paper's: `α·I_v/Ī` on reaching `v`, `β·T/Ī` at the end. A visit
+    /// is worth more where the node is idler than the map's mean, whoever
+    /// else is about.
+    #[default]
+    Visit,
+    /// The fleet's: `−∫ Ī(t)/C dt / τ` over the transition, the same for
+    /// every agent, where `C = N·ℓ̄/(k·v)` is the time the `k` robots alive
+    /// need to cover the map and `τ = ℓ̄/v` the time to cross a mean edge
+    /// (so a transition earns about −½ whatever the map). Its sum over an
+    /// episode is the time-averaged idleness the reports measure, so what
+    /// one robot's visit saves the fleet, and what two robots on the same
+    /// ground waste, is in every agent's return; α and β are not used.
+    Fleet,
+}
+
+impl Reward {
+    pub fn is_visit(&self) -> bool {
+        *self == Reward::Visit
+    }
+}
+
 /// One episode's parameters.
 #[derive(Clone, Debug, PartialEq)]
 pub struct EnvConfig {
@@ -53,6 +82,7 @@ pub struct EnvConfig {
     pub burst: Option<f64>,
     pub episode_s: f64,
     pub attrition_s: Vec<f64>,
+    pub reward: Reward,
     pub alpha: f64,
     pub beta: f64,
     /// Digests and loss notices (`firmware_agent::inform`): the onboard
@@ -70,6 +100,7 @@ impl Default for EnvConfig {
             burst: None,
             episode_s: 1800.0,
             attrition_s: Vec::new(),
+            reward: Reward::Visit,
             alpha: 1.0,
             beta: 0.5,
             info: InformationModel::ONBOARD,
@@ -115,6 +146,8 @@ pub enum EnvError {
 #[derive(Clone, Copy, Debug)]
 struct Open {
     t: f64,
+    /// `∫ Ī dt` from the episode's start to the decision, s².
+    area: f64,
 }
 
 /// A running episode.
@@ -231,9 +264,13 @@ impl<'m> PatrolEnv<'m> {
             let mean = self.world.truth().mean_idleness();
             for a in 0..self.cfg.agents {
                 if let Some(o) = self.open[a].take() {
+                    let reward = match self.cfg.reward {
+                        Reward::Visit => self.cfg.beta * t / (mean + EPS),
+                        Reward::Fleet => self.fleet_reward(o),
+                    };
                     closed.push(Closed {
                         agent: a,
-                        reward: self.cfg.beta * t / (mean + EPS),
+                        reward,
                         dt: t - o.t,
                         done: true,
                     });
@@ -242,10 +279,16 @@ impl<'m> PatrolEnv<'m> {
             return Ok(Step::Done { closed });
         };
         if let Some(o) = self.open[agent].take() {
-            let arrival = self.world.arrival(agent);
+            let reward = match self.cfg.reward {
+                Reward::Visit => {
+                    let arrival = self.world.arrival(agent);
+                    self.cfg.alpha * arrival.idleness_s / (arrival.mean_idleness_s + EPS)
+                }
+                Reward::Fleet => self.fleet_reward(o),
+            };
             closed.push(Closed {
                 agent,
-                reward: self.cfg.alpha * arrival.idleness_s / (arrival.mean_idleness_s + EPS),
+                reward,
                 dt: self.world.now() - o.t,
                 done: false,
             });
@@ -268,7 +311,8 @@ impl<'m> PatrolEnv<'m> {
             .copied()
             .unwrap_or(here);
         let t = self.world.now();
-        self.open[agent] = Some(Open { t });
+        let area = self.world.truth().mean_idleness_integral();
+        self.open[agent] = Some(Open { t, area });
         let intent = Body::Intent {
             node: here,
             next,
@@ -362,6 +406,18 @@ impl<'m> PatrolEnv<'m> {
         for (s, v) in self.state.iter_mut().zip(values) {
             *s = v as f32;
         }
+    }
+
+    /// [`Reward::Fleet`] of the transition opened at `o`, closing now.
+    fn fleet_reward(&self, o: Open) -> f64 {
+        let world = &self.world;
+        let map = world.map();
+        let alive = (0..world.robots()).filter(|&a| world.is_alive(a)).count();
+        let edge_s =
+            map.total_edge_length() as f64 / map.edge_count().max(1) as f64 / self.cfg.speed_mps;
+        let cover_s = map.node_count() as f64 * edge_s / alive.max(1) as f64;
+        let area = world.truth().mean_idleness_integral() - o.area;
+        -area / (cover_s * edge_s).max(EPS)
     }
 
     fn build_observation(&mut self, agent: usize) -> Result<(), EnvError> {
@@ -458,6 +514,47 @@ mod tests {
         assert_eq!((closed[0].dt, closed[0].done), (5.0, true));
         assert!((closed[0].reward - 0.5 * 35.0 / mean).abs() < 1e-9);
         assert!(matches!(env.step().unwrap(), Step::Done { .. }));
+    }
+
+    /// The fleet reward's sum over an episode is the fleet's `−∫Ī dt`,
+    /// scaled: on the square (N = 4, 10 m edges, 1 m/s, one robot) by
+    /// `C·τ = 40 s · 10 s`, for the two robots on every transition of both.
+    #[test]
+    fn the_fleet_reward_adds_up_to_the_measured_idleness() {
+        let m = square();
+        for agents in [1, 2] {
+            let fleet = EnvConfig {
+                reward: Reward::Fleet,
+                ..cfg(agents)
+            };
+            let mut env = PatrolEnv::new(&m, fleet, 3).unwrap();
+            let mut sums = vec![0.0; agents];
+            let mut n = 0;
+            let closed = loop {
+                match env.step().unwrap() {
+                    Step::Decide { agent, closed } => {
+                        closed.iter().for_each(|c| sums[c.agent] += c.reward);
+                        env.act(agent, n % 2);
+                        n += 1;
+                    }
+                    Step::Done { closed } => break closed,
+                }
+            };
+            closed.iter().for_each(|c| sums[c.agent] += c.reward);
+            assert!(closed.iter().all(|c| c.done));
+            let area = env.world().truth().mean_idleness_integral();
+            let scale = 4.0 * 10.0 / agents as f64 * 10.0;
+            for (a, sum) in sums.iter().enumerate() {
+                // Every decision starts at t = 0, so each agent's transitions
+                // tile the whole episode.
+                assert!(
+                    (sum + area / scale).abs() < 1e-9,
+                    "{agents} robots, agent {a}: {sum} against {}",
+                    -area / scale
+                );
+            }
+            assert!(area > 0.0);
+        }
     }
 
     #[test]
