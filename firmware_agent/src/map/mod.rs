@@ -82,6 +82,14 @@ pub struct Map {
     adjacency: Vec<NodeId>,
     edge_lengths: Vec<f32>,
     paths: paths::AllPairs,
+    /// Mean edge length, metres (at least `f32::EPSILON`).
+    mean_edge_m: f32,
+    /// `1 / (1 + d(u, v)/ℓ̄)` for every pair, row-major, `ℓ̄` the mean edge
+    /// length: how near `v` is to `u`, counted in mean edges. The
+    /// observation's pull weighs every node by it at every decision; a
+    /// table read with multiplications (which vectorise) costs a fraction
+    /// of the divisions.
+    proximity: Vec<f32>,
     resolution_m_per_px: f32,
 }
 
@@ -109,7 +117,14 @@ impl Map {
             }
             offsets.push(adjacency.len() as u32);
         }
-        let paths = paths::AllPairs::compute(positions.len(), &offsets, &adjacency, &edge_lengths);
+        let n = positions.len();
+        let paths = paths::AllPairs::compute(n, &offsets, &adjacency, &edge_lengths);
+        let edges = (adjacency.len() / 2).max(1) as f32;
+        let mean_edge_m = (edge_lengths.iter().sum::<f32>() / 2.0 / edges).max(f32::EPSILON);
+        let proximity = (0..n as NodeId)
+            .flat_map(|u| paths.distances_from(u).iter().copied())
+            .map(|d| 1.0 / (1.0 + d / mean_edge_m))
+            .collect();
         Ok(Map {
             name: name.into(),
             positions,
@@ -117,6 +132,8 @@ impl Map {
             adjacency,
             edge_lengths,
             paths,
+            mean_edge_m,
+            proximity,
             resolution_m_per_px: DEFAULT_RESOLUTION_M_PER_PX,
         })
     }
@@ -193,6 +210,19 @@ impl Map {
     /// Sum of all edge lengths in metres.
     pub fn total_edge_length(&self) -> f32 {
         self.edge_lengths.iter().sum::<f32>() / 2.0
+    }
+
+    /// Mean edge length in metres (at least `f32::EPSILON`).
+    pub fn mean_edge_length(&self) -> f32 {
+        self.mean_edge_m
+    }
+
+    /// `1 / (1 + distance(u, v) / mean_edge_length())` for every `v`, by
+    /// node id: 1 at `u`, ½ one mean edge away.
+    pub fn proximities_from(&self, u: NodeId) -> &[f32] {
+        let n = self.node_count();
+        let start = u as usize * n;
+        &self.proximity[start..start + n]
     }
 
     /// Shortest-path distance from `u` to `v` in metres.

@@ -28,12 +28,13 @@
 //!     shortest path) as every peer it knows of, *claimed* 1 where a known
 //!     peer stands or is heading; *pull* is the most owned relative
 //!     idleness reachable from the node, discounted by distance:
-//!     `max_v owned(v)·min(I_v/Ī, 4) / (1 + d(u, v)/ℓ̄) / 4`, `ℓ̄` the mean
-//!     edge length. A few message-passing layers see a few hops; these say
-//!     what lies further, so a decision can lean towards idle ground no
-//!     peer is nearer to (what partition- and auction-based strategies
-//!     compute) on maps of any size. Agent rows have only the type and
-//!     degree.
+//!     `max_v owned(v)·min(I_v/Ī, 4) / (1 + d(v, u)/ℓ̄) / 4`, `ℓ̄` the mean
+//!     edge length (computed as the product with the map's table of
+//!     `1/(1 + d/ℓ̄)`, `Map::proximities_from`). A few message-passing
+//!     layers see a few hops; these say what lies further, so a decision
+//!     can lean towards idle ground no peer is nearer to (what partition-
+//!     and auction-based strategies compute) on maps of any size. Agent
+//!     rows have only the type and degree.
 //! - **Edge features** `[length, neighbour index]`: length min–max
 //!   normalised over all edges (the minimum is the 0 of an agent's own node,
 //!   so effectively length / longest); the neighbour index is the target's
@@ -149,6 +150,8 @@ pub struct Observation {
     /// `min(I/Ī, 4)`, in node order (the first `K` entries are this
     /// decision's).
     owned_idleness: Vec<(usize, f32)>,
+    /// Per map node, the pull before its scaling (`max_v w_v·p(v, u)`).
+    pull: Vec<f32>,
 }
 
 impl Observation {
@@ -169,6 +172,7 @@ impl Observation {
             lengths: vec![0.0; e],
             peer_distance: vec![0.0; limits.max_map_nodes],
             owned_idleness: vec![(0, 0.0); limits.max_map_nodes],
+            pull: vec![0.0; limits.max_map_nodes],
         }
     }
 
@@ -382,13 +386,13 @@ impl Observation {
     /// Distance, owned, claimed and pull of every map node (see the module
     /// documentation), from shortest paths: `O(N·P)` for the peers'
     /// distances and `O(N·K)` for the pull, `K` the owned nodes with idle
-    /// time (the pull's maximum runs over those alone, in node order, so it
-    /// is the same number as over every node with the others counting 0).
+    /// time: each of those raises the pull of every node along its row of
+    /// the map's proximity table (`Map::proximities_from`), element by
+    /// element, which vectorises (a maximum does not round, so the order
+    /// does not change the result).
     fn fill_geometry(&mut self, map: &Map, node: NodeId, peers: &[KnownAgent], mean: f64) {
         let n = map.node_count();
         let diameter = map.diameter().max(f32::EPSILON);
-        let mean_edge =
-            (map.total_edge_length() / map.edge_count().max(1) as f32).max(f32::EPSILON);
         let peer_distance = &mut self.peer_distance[..n];
         peer_distance.fill(f32::INFINITY);
         for p in peers {
@@ -423,14 +427,16 @@ impl Observation {
                 owned += 1;
             }
         }
-        let owned = &self.owned_idleness[..owned];
-        for u in 0..n {
-            let row = map.distances_from(u as NodeId);
-            let pull = owned
-                .iter()
-                .map(|&(v, w)| w / (1.0 + row[v] / mean_edge))
-                .fold(0.0f32, f32::max);
-            self.node_features[u * NODE_FEATURES + PULL] = pull / RELATIVE_CAP as f32;
+        let pull = &mut self.pull[..n];
+        pull.fill(0.0);
+        for &(v, w) in &self.owned_idleness[..owned] {
+            for (p, &near) in pull.iter_mut().zip(map.proximities_from(v as NodeId)) {
+                let x = w * near;
+                *p = if x > *p { x } else { *p };
+            }
+        }
+        for (u, &p) in pull.iter().enumerate() {
+            self.node_features[u * NODE_FEATURES + PULL] = p / RELATIVE_CAP as f32;
         }
     }
 

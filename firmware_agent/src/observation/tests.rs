@@ -281,6 +281,7 @@ fn geometry_by_definition(
 ) -> Vec<[f32; 4]> {
     let n = m.node_count();
     let mean_edge = (m.total_edge_length() / m.edge_count().max(1) as f32).max(f32::EPSILON);
+    assert_eq!(m.mean_edge_length(), mean_edge);
     let peer_distance = |v: NodeId| {
         peers
             .iter()
@@ -313,8 +314,8 @@ fn geometry_by_definition(
             let mut pull = 0.0f32;
             for v in 0..n {
                 if weight(v) > 0.0 {
-                    let d = m.distance(u as NodeId, v as NodeId);
-                    pull = pull.max(weight(v) / (1.0 + d / mean_edge));
+                    let d = m.distance(v as NodeId, u as NodeId);
+                    pull = pull.max(weight(v) * (1.0 / (1.0 + d / mean_edge)));
                 }
             }
             [
