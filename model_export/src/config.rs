@@ -456,11 +456,18 @@ impl TrainConfig {
 mod tests {
     use super::*;
 
+    /// Every committed config, the experiments' included, parses.
     #[test]
     fn shipped_configs_parse() {
-        for name in ["lean", "paper", "tiny"] {
-            let path = format!("{}/configs/{name}.toml", env!("CARGO_MANIFEST_DIR"));
-            TrainConfig::load(&path).unwrap_or_else(|e| panic!("{e}"));
+        let dir = format!("{}/configs", env!("CARGO_MANIFEST_DIR"));
+        let mut names = Vec::new();
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let path = entry.unwrap().path();
+            TrainConfig::load(path.to_str().unwrap()).unwrap_or_else(|e| panic!("{e}"));
+            names.push(path.file_stem().unwrap().to_string_lossy().into_owned());
+        }
+        for name in ["lean", "paper", "tiny", "lean-fleet"] {
+            assert!(names.iter().any(|n| n == name), "configs/{name}.toml is missing");
         }
     }
 
