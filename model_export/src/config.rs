@@ -78,7 +78,7 @@ pub struct EnvSection {
     pub episode_s: f64,
     pub episode_cover_factor: f64,
     pub episode_max_s: f64,
-    /// `visit` (the paper's, the default) or `fleet` (`env::Reward`). Not
+    /// `visit` (the paper's, the default), `fleet` or `both` (`env::Reward`). Not
     /// written when it is the default, so that saved configs from before
     /// it existed still match on `--resume`.
     #[serde(skip_serializing_if = "Reward::is_visit")]
@@ -466,8 +466,11 @@ mod tests {
             TrainConfig::load(path.to_str().unwrap()).unwrap_or_else(|e| panic!("{e}"));
             names.push(path.file_stem().unwrap().to_string_lossy().into_owned());
         }
-        for name in ["lean", "paper", "tiny", "lean-fleet"] {
-            assert!(names.iter().any(|n| n == name), "configs/{name}.toml is missing");
+        for name in ["lean", "paper", "tiny", "lean-fleet", "lean-both"] {
+            assert!(
+                names.iter().any(|n| n == name),
+                "configs/{name}.toml is missing"
+            );
         }
     }
 

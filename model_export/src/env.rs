@@ -14,7 +14,7 @@
 //! α = 1 and β = 0.5 as in the paper. That is [`Reward::Visit`]; the
 //! alternative [`Reward::Fleet`] gives every agent the objective itself,
 //! the fleet's mean idleness over its transition, normalised by what the
-//! fleet can reach (see [`Reward`]).
+//! fleet can reach, and [`Reward::Both`] the sum (see [`Reward`]).
 //! The reference ran every agent in
 //! lock-step and stored forced "keep going" actions for agents in the middle
 //! of an edge; the paper names that a limitation, and here there are none.
@@ -61,11 +61,22 @@ pub enum Reward {
     /// one robot's visit saves the fleet, and what two robots on the same
     /// ground waste, is in every agent's return; α and β are not used.
     Fleet,
+    /// The sum of the two: the per-visit terms' dense credit for what a
+    /// robot reaches, and the fleet's idleness for how the robots spread.
+    Both,
 }
 
 impl Reward {
     pub fn is_visit(&self) -> bool {
         *self == Reward::Visit
+    }
+
+    fn pays_visits(self) -> bool {
+        matches!(self, Reward::Visit | Reward::Both)
+    }
+
+    fn pays_fleet(self) -> bool {
+        matches!(self, Reward::Fleet | Reward::Both)
     }
 }
 
@@ -264,10 +275,10 @@ impl<'m> PatrolEnv<'m> {
             let mean = self.world.truth().mean_idleness();
             for a in 0..self.cfg.agents {
                 if let Some(o) = self.open[a].take() {
-                    let reward = match self.cfg.reward {
-                        Reward::Visit => self.cfg.beta * t / (mean + EPS),
-                        Reward::Fleet => self.fleet_reward(o),
-                    };
+                    let mut reward = self.fleet_reward(o);
+                    if self.cfg.reward.pays_visits() {
+                        reward += self.cfg.beta * t / (mean + EPS);
+                    }
                     closed.push(Closed {
                         agent: a,
                         reward,
@@ -279,13 +290,11 @@ impl<'m> PatrolEnv<'m> {
             return Ok(Step::Done { closed });
         };
         if let Some(o) = self.open[agent].take() {
-            let reward = match self.cfg.reward {
-                Reward::Visit => {
-                    let arrival = self.world.arrival(agent);
-                    self.cfg.alpha * arrival.idleness_s / (arrival.mean_idleness_s + EPS)
-                }
-                Reward::Fleet => self.fleet_reward(o),
-            };
+            let mut reward = self.fleet_reward(o);
+            if self.cfg.reward.pays_visits() {
+                let arrival = self.world.arrival(agent);
+                reward += self.cfg.alpha * arrival.idleness_s / (arrival.mean_idleness_s + EPS);
+            }
             closed.push(Closed {
                 agent,
                 reward,
@@ -408,8 +417,12 @@ impl<'m> PatrolEnv<'m> {
         }
     }
 
-    /// [`Reward::Fleet`] of the transition opened at `o`, closing now.
+    /// The fleet's term of the transition opened at `o`, closing now (0
+    /// unless the reward pays it).
     fn fleet_reward(&self, o: Open) -> f64 {
+        if !self.cfg.reward.pays_fleet() {
+            return 0.0;
+        }
         let world = &self.world;
         let map = world.map();
         let alive = (0..world.robots()).filter(|&a| world.is_alive(a)).count();
@@ -555,6 +568,39 @@ mod tests {
             }
             assert!(area > 0.0);
         }
+    }
+
+    /// `both` pays, transition by transition, the sum of what `visit` and
+    /// `fleet` pay (the episodes are the same: actions do not depend on
+    /// rewards).
+    #[test]
+    fn both_rewards_are_the_sum_of_the_two() {
+        let m = square();
+        let run = |reward| {
+            let mut env = PatrolEnv::new(&m, EnvConfig { reward, ..cfg(2) }, 5).unwrap();
+            let mut paid = Vec::new();
+            let mut n = 0;
+            loop {
+                match env.step().unwrap() {
+                    Step::Decide { agent, closed } => {
+                        paid.extend(closed.iter().map(|c| c.reward));
+                        env.act(agent, n % 2);
+                        n += 1;
+                    }
+                    Step::Done { closed } => {
+                        paid.extend(closed.iter().map(|c| c.reward));
+                        return paid;
+                    }
+                }
+            }
+        };
+        let (visit, fleet, both) = (run(Reward::Visit), run(Reward::Fleet), run(Reward::Both));
+        assert_eq!(visit.len(), both.len());
+        for ((v, f), b) in visit.iter().zip(&fleet).zip(&both) {
+            assert!((v + f - b).abs() < 1e-12, "{v} + {f} against {b}");
+            assert!(*v >= 0.0 && *f <= 0.0);
+        }
+        assert!(visit.iter().sum::<f64>() > 0.0 && fleet.iter().sum::<f64>() < 0.0);
     }
 
     #[test]
