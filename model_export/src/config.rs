@@ -65,6 +65,13 @@ pub struct EnvSection {
     /// `comms_min..=comms` per episode (fixed by default).
     pub comms: f64,
     pub comms_min: Option<f64>,
+    /// The chance that an episode delivers exactly `comms` (independent
+    /// losses, no bursts) instead of a drawn rate: with `comms = 1`, how
+    /// often training meets complete delivery, which a uniform draw never
+    /// gives. Not written when 0, so that saved configs from before it
+    /// existed still match on `--resume`.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub comms_full_chance: f64,
     /// The chance that an episode's losses come in bursts (Gilbert–Elliott)
     /// rather than independently, with a mean burst length drawn from
     /// `burst_min..=burst_max` messages.
@@ -103,6 +110,7 @@ impl Default for EnvSection {
             obs_radius_min_m: None,
             comms: e.comms,
             comms_min: None,
+            comms_full_chance: 0.0,
             burst_chance: 0.0,
             burst_min: 2.0,
             burst_max: 10.0,
@@ -116,6 +124,10 @@ impl Default for EnvSection {
             loss_notices: e.info.loss_notices,
         }
     }
+}
+
+fn is_zero(x: &f64) -> bool {
+    *x == 0.0
 }
 
 impl EnvSection {
@@ -414,6 +426,9 @@ impl TrainConfig {
                 "must be ≤ env.obs_radius_m, which must be positive",
             );
         }
+        if !(0.0..=1.0).contains(&e.comms_full_chance) {
+            return bad("env.comms_full_chance", "must be a fraction");
+        }
         let burst_ok = (0.0..=1.0).contains(&e.burst_chance)
             && e.burst_min >= 1.0
             && e.burst_max >= e.burst_min
@@ -466,7 +481,14 @@ mod tests {
             TrainConfig::load(path.to_str().unwrap()).unwrap_or_else(|e| panic!("{e}"));
             names.push(path.file_stem().unwrap().to_string_lossy().into_owned());
         }
-        for name in ["lean", "paper", "tiny", "lean-fleet", "lean-both"] {
+        for name in [
+            "lean",
+            "paper",
+            "tiny",
+            "lean-fleet",
+            "lean-both",
+            "lean-full",
+        ] {
             assert!(
                 names.iter().any(|n| n == name),
                 "configs/{name}.toml is missing"

@@ -150,6 +150,13 @@ fn episode_env(cfg: &TrainConfig, base: &EnvConfig, map: &Map, seed: u64) -> Env
     };
     let burst =
         (rng.random::<f64>() < e.burst_chance).then(|| rng.random_range(e.burst_min..=e.burst_max));
+    // Drawn only when configured, so that other runs keep their streams.
+    let full = e.comms_full_chance > 0.0 && rng.random::<f64>() < e.comms_full_chance;
+    let (comms, burst) = if full {
+        (e.comms, None)
+    } else {
+        (comms, burst)
+    };
     let obs_radius_m = match e.obs_radius_min_m {
         Some(r) if r < e.obs_radius_m => rng.random_range(r..=e.obs_radius_m),
         _ => e.obs_radius_m,
@@ -403,4 +410,29 @@ fn parse_row(line: &str) -> Option<UpdateRow> {
         decisions_per_s: f(10)?,
         validation: f(11)?,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `comms_full_chance` gives that share of episodes exactly `comms`
+    /// with independent losses; without it, a uniform draw never does.
+    #[test]
+    fn a_share_of_episodes_has_complete_delivery() {
+        let dir = env!("CARGO_MANIFEST_DIR");
+        let mut cfg = TrainConfig::load(&format!("{dir}/configs/lean.toml")).unwrap();
+        let map = map::generate(map::Family::Lattice, 20, 10.0, 3).unwrap();
+        let base = cfg.env.env_config();
+        let full = |cfg: &TrainConfig| {
+            (0..400)
+                .map(|seed| episode_env(cfg, &base, &map, seed))
+                .filter(|e| e.comms == 1.0 && e.burst.is_none())
+                .count()
+        };
+        assert_eq!(full(&cfg), 0);
+        cfg.env.comms_full_chance = 0.3;
+        let n = full(&cfg);
+        assert!((90..=150).contains(&n), "{n} of 400 episodes");
+    }
 }
