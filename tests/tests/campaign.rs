@@ -1,6 +1,6 @@
 //! End to end, the fault campaign (`hil-sim sil --faults campaign`): six
 //! real `firmware-agent` processes on Cumberland, cyclic strategy spread on
-//! the tour, 600 s of fleet time at 20×, with the campaign drawn from seed 0:
+//! the tour, 600 s of fleet time at 10× ([`SPEEDUP`]), with the campaign drawn from seed 0:
 //! two SIGKILLs each followed by a restart, two SIGSTOP freezes, three
 //! fleet-wide loss bursts (one at 0 %) and a 23 s jump of the clock.
 //!
@@ -25,7 +25,7 @@
 use std::process::Command;
 
 use serde_json::Value;
-use tests::{assert_replays, binaries, run_json, sil_command};
+use tests::{assert_replays, binaries, run_json, sil_command_at};
 
 const SCENARIO: [&str; 14] = [
     "--strategy",
@@ -61,6 +61,15 @@ const REVISIT_BOUND_S: f64 = 240.0;
 /// shares the bound; it was not measured apart when the bound moved.
 const CATCH_UP_S: f64 = 90.0;
 
+/// Fleet seconds per wall second of both campaigns. A process starved of
+/// the CPU for a wall second loses this many seconds of fleet time, and
+/// `.ci/run` builds and runs the aarch64 jobs beside the tests on two
+/// cores: at 20× the cyclic fleet left a node unvisited for 243.9 s after a
+/// freeze there (2026-12-24, bound 240 s; about 163 s on its own). At 10×
+/// the same stall costs half the fleet time, for about 30 s more of wall
+/// time per campaign.
+const SPEEDUP: f64 = 10.0;
+
 /// One test of this file at a time, each held for its whole body: two
 /// fleets of seven processes at 20× on two cores would slow each other past
 /// their timing, and so would one test's replays (six agents deciding
@@ -76,7 +85,7 @@ fn one_test() -> std::sync::MutexGuard<'static, ()> {
     ONE_TEST.lock().unwrap_or_else(|e| e.into_inner())
 }
 
-/// Runs `hil-sim sil` with `scenario` at 20× on ports of this run only;
+/// Runs `hil-sim sil` with `scenario` at [`SPEEDUP`] on ports of this run only;
 /// returns its JSON report and the directory of its run log.
 fn campaign_run(scenario: &[&str], name: &str) -> (Value, std::path::PathBuf) {
     let dir =
@@ -86,7 +95,12 @@ fn campaign_run(scenario: &[&str], name: &str) -> (Value, std::path::PathBuf) {
     // tests/sil.rs's 20000–39999 + 6.
     let port = 40_000 + (std::process::id() % 20_000) as u16;
     let started = std::time::Instant::now();
-    let sil = run_json(&mut sil_command(scenario, port, &dir.join("run")));
+    let sil = run_json(&mut sil_command_at(
+        SPEEDUP,
+        scenario,
+        port,
+        &dir.join("run"),
+    ));
     eprintln!(
         "{name} campaign run: {:.1} s wall",
         started.elapsed().as_secs_f64()
