@@ -488,6 +488,7 @@ mod tests {
             "lean-fleet",
             "lean-both",
             "lean-full",
+            "lean-batch",
         ] {
             assert!(
                 names.iter().any(|n| n == name),
