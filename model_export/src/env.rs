@@ -14,10 +14,10 @@
 //! α = 1 and β = 0.5 as in the paper. That is [`Reward::Visit`]; the
 //! alternative [`Reward::Fleet`] gives every agent the objective itself,
 //! the fleet's mean idleness over its transition, normalised by what the
-//! fleet can reach, and [`Reward::Both`] the sum (see [`Reward`]).
-//! The reference ran every agent in
-//! lock-step and stored forced "keep going" actions for agents in the middle
-//! of an edge; the paper names that a limitation, and here there are none.
+//! fleet can reach, and [`Reward::Both`] the sum (see [`Reward`]). The
+//! reference ran every agent in lock-step and stored forced "keep going"
+//! actions for agents in the middle of an edge; the paper names that a
+//! limitation, and here there are none.
 //!
 //! Partial observability is honest: an agent's belief comes from its own
 //! visits, what it sees within its radius (the world folds it in at each

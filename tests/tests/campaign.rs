@@ -1,8 +1,9 @@
 //! End to end, the fault campaign (`hil-sim sil --faults campaign`): six
 //! real `firmware-agent` processes on Cumberland, cyclic strategy spread on
-//! the tour, 600 s of fleet time at 10× ([`SPEEDUP`]), with the campaign drawn from seed 0:
-//! two SIGKILLs each followed by a restart, two SIGSTOP freezes, three
-//! fleet-wide loss bursts (one at 0 %) and a 23 s jump of the clock.
+//! the tour, 600 s of fleet time at 10× ([`SPEEDUP`]), with the campaign
+//! drawn from seed 0: two SIGKILLs each followed by a restart, two SIGSTOP
+//! freezes, three fleet-wide loss bursts (one at 0 %) and a 23 s jump of
+//! the clock.
 //!
 //! Cyclic, because its motion does not depend on messages, so the
 //! re-visit bound below follows from the tour: six robots evenly spread on
@@ -71,11 +72,11 @@ const CATCH_UP_S: f64 = 90.0;
 const SPEEDUP: f64 = 10.0;
 
 /// One test of this file at a time, each held for its whole body: two
-/// fleets of seven processes at 20× on two cores would slow each other past
-/// their timing, and so would one test's replays (six agents deciding
-/// again as fast as they can) beside the other's fleet. Held only around
-/// the SIL run, the MAGEC test's replays ran beside the cyclic fleet, which
-/// then left a node unvisited for 247.8 s (163 s in runs on their own);
+/// fleets of seven processes on two cores would slow each other past their
+/// timing, and so would one test's replays (six agents deciding again as
+/// fast as they can) beside the other's fleet. Held only around the SIL
+/// run (at 20× then), the MAGEC test's replays ran beside the cyclic fleet,
+/// which then left a node unvisited for 247.8 s (163 s in runs on their own);
 /// and the one MAGEC run that failed here (a node unvisited until the end,
 /// in a cold CI) had both tests in flight.
 static ONE_TEST: std::sync::Mutex<()> = std::sync::Mutex::new(());
