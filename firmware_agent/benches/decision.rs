@@ -163,11 +163,10 @@ fn report(map_name: &str, peak: f64) -> Setup {
         max_agents: AGENTS,
     });
     println!(
-        "decision/{map_name}-{AGENTS}: {} map nodes, plan {} rows × {} edges × {} incoming \
-         slots, {STATES} states",
+        "decision/{map_name}-{AGENTS}: {} map nodes, plan {} rows × {} incoming slots, \
+         {STATES} states",
         map.node_count(),
         capacity.nodes,
-        capacity.edges,
         capacity.slots
     );
 

@@ -158,9 +158,9 @@ fn measure(file: &str, label: &str) -> usize {
     // every run (no arena on the CPU in tract 0.23), so the count is a
     // property of the plan, the same at every decision, and one to two per
     // node (the buffer, and for some operators a shape or scratch), a few
-    // more for `Reduce<Sum>` (its generic path builds shape vectors, the
-    // sum and then the tensor): 130 (f32) and 185 (int8) for the 73 and 86
-    // nodes of the format-2 actors on Cumberland, 2026-12-23.
+    // more for `Reduce<Sum>` (the sum, then the tensor): 107 (f32) and
+    // 162 (int8) for the 63 and 76 nodes of the format-3 actors on
+    // Cumberland, 2026-12-24.
     let nodes = policy.profile(&obs.view()).unwrap().nodes.len();
     assert_eq!(
         lo, hi,

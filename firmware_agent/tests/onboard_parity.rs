@@ -73,7 +73,7 @@ struct Fixture {
     seed: u64,
     steps: usize,
     capacity_nodes: usize,
-    capacity_edges: usize,
+    capacity_slots: usize,
     /// `target_arch` of the machine that recorded it.
     recorded_on: String,
     nodes: usize,
@@ -142,8 +142,8 @@ fn int8_decision_matches_the_recorded_x86_64_output() {
     );
     let cap = capacity();
     assert_eq!(
-        (fx.capacity_nodes, fx.capacity_edges),
-        (cap.nodes, cap.edges),
+        (fx.capacity_nodes, fx.capacity_slots),
+        (cap.nodes, cap.slots),
         "the plan's padded sizes changed; regenerate the fixture"
     );
     assert_eq!(fx.node_features.len(), fx.nodes * NODE_FEATURES);
@@ -238,7 +238,7 @@ fn record_int8_decision() {
         seed: SEED,
         steps: world.steps,
         capacity_nodes: cap.nodes,
-        capacity_edges: cap.edges,
+        capacity_slots: cap.slots,
         recorded_on: std::env::consts::ARCH.into(),
         nodes: view.nodes,
         node_features: view.node_features.to_vec(),

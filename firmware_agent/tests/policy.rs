@@ -194,48 +194,72 @@ fn another_observation_version_is_refused() {
 }
 
 #[test]
-fn a_file_of_the_first_actor_format_is_refused() {
-    let err = load_with_metadata(contract::KEY_FORMAT, "magec-actor-1");
-    match &err {
-        PolicyError::Metadata { key, .. } => assert_eq!(*key, contract::KEY_FORMAT),
-        other => panic!("expected Metadata, got {other:?}"),
+fn a_file_of_an_earlier_actor_format_is_refused() {
+    for old in ["magec-actor-1", "magec-actor-2"] {
+        let err = load_with_metadata(contract::KEY_FORMAT, old);
+        match &err {
+            PolicyError::Metadata { key, .. } => assert_eq!(*key, contract::KEY_FORMAT),
+            other => panic!("expected Metadata, got {other:?}"),
+        }
+        let text = err.to_string();
+        assert!(
+            text.contains(old) && text.contains(contract::FORMAT_ACTOR),
+            "{text}"
+        );
+        assert!(text.contains("re-export"), "{text}");
     }
-    let text = err.to_string();
-    assert!(
-        text.contains("magec-actor-1") && text.contains(contract::FORMAT_ACTOR),
-        "{text}"
-    );
-    assert!(text.contains("re-export"), "{text}");
 }
 
-/// The table the graph sums each row's messages by: every edge under its
-/// target, in edge order, the rest padding; a row with more edges than
-/// the plan's slots, or a target that is no row, is an error.
+/// The two tables the graph sums each row's incoming edges by: every
+/// edge's source under its target, slot by slot in edge order, the rest the
+/// zero row (`rows`); and each row's incoming features summed. A row with
+/// more edges than the plan's slots, or an end that is no row, is an error.
 #[test]
-fn incoming_edges_list_each_edge_under_its_target() {
+fn incoming_tables_list_each_source_under_its_target() {
+    let sources = [3, 1, 0, 0, 1];
     let targets = [2, 0, 2, 1, 2];
-    let (rows, slots, pad) = (4, 3, 9);
+    let features = [1.0, 10.0, 2.0, 20.0, 3.0, 30.0, 4.0, 40.0, 5.0, 50.0];
+    let (rows, slots) = (4, 3);
     let mut table = [0i64; 12];
-    let mut filled = [0usize; 4];
-    policy::incoming_edges(&targets, rows, slots, pad, &mut table, &mut filled).unwrap();
-    assert_eq!(table, [1, 9, 9, 3, 9, 9, 0, 2, 4, 9, 9, 9]);
+    // The sums, from scratch that is not zero (the tables are overwritten).
+    let run = |source: &[i64], target: &[i64], features: &[f32], slots, table: &mut [i64]| {
+        let mut sums = [7.0f32; 8];
+        policy::incoming(
+            source,
+            target,
+            features,
+            rows,
+            slots,
+            policy::IncomingTables {
+                sources: table,
+                feature_sums: &mut sums,
+            },
+            &mut [9usize; 4],
+        )
+        .map(|()| sums)
+    };
+    let sums = run(&sources, &targets, &features, slots, &mut table).unwrap();
+    // Slot-major: slot 0 of rows 0..4, then slot 1, then slot 2.
+    assert_eq!(table, [1, 0, 3, 4, 4, 4, 0, 4, 4, 4, 1, 4]);
+    assert_eq!(sums, [2.0, 20.0, 4.0, 40.0, 9.0, 90.0, 0.0, 0.0]);
     assert_eq!(policy::most_incoming(&targets, rows), 3);
 
-    let err =
-        policy::incoming_edges(&targets, rows, 2, pad, &mut table[..8], &mut filled).unwrap_err();
+    let err = run(&sources, &targets, &features, 2, &mut table[..8]).unwrap_err();
     assert!(
         err.to_string()
             .contains("row 2 receives more than the plan's 2 edges"),
         "{err}"
     );
-    let err =
-        policy::incoming_edges(&[0, 4], rows, slots, pad, &mut table, &mut filled).unwrap_err();
+    let two = &features[..4];
+    let err = run(&[0, 1], &[0, 4], two, slots, &mut table).unwrap_err();
     assert!(err.to_string().contains("edge 1 ends at row 4"), "{err}");
-    let err =
-        policy::incoming_edges(&[0, -1], rows, slots, pad, &mut table, &mut filled).unwrap_err();
+    let err = run(&[0, 1], &[0, -1], two, slots, &mut table).unwrap_err();
     assert!(err.to_string().contains("edge 1 ends at row -1"), "{err}");
-    let err = policy::incoming_edges(&targets, rows, slots, pad, &mut table[..11], &mut filled)
-        .unwrap_err();
+    let err = run(&[0, 4], &[0, 1], two, slots, &mut table).unwrap_err();
+    assert!(err.to_string().contains("edge 1 starts at row 4"), "{err}");
+    let err = run(&sources, &targets, &features, slots, &mut table[..11]).unwrap_err();
+    assert!(matches!(err, PolicyError::Observation(_)), "{err:?}");
+    let err = run(&sources, &targets, &features[..9], slots, &mut table).unwrap_err();
     assert!(matches!(err, PolicyError::Observation(_)), "{err:?}");
 }
 
@@ -266,14 +290,14 @@ fn a_renamed_input_is_a_graph_error() {
     let input = graph
         .input
         .iter_mut()
-        .find(|i| i.name == contract::INPUTS[contract::EDGE_SOURCE_INPUT])
+        .find(|i| i.name == contract::INPUTS[contract::INCOMING_SOURCES_INPUT])
         .unwrap();
     input.name = "edge_origin".into();
     let err = load_bytes(&proto.encode_to_vec()).unwrap_err();
     assert!(matches!(err, PolicyError::Graph { .. }), "{err:?}");
     let text = err.to_string();
     assert!(
-        text.contains("edge_origin") && text.contains("edge_source"),
+        text.contains("edge_origin") && text.contains("incoming_sources"),
         "{text}"
     );
 }

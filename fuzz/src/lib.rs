@@ -109,11 +109,7 @@ pub fn agent_config(data: &[u8]) -> Option<AgentConfig> {
 
 /// The padded size every fuzzed model is planned for (small: tract's
 /// planning, not the size, is what costs).
-pub const MODEL_CAPACITY: Capacity = Capacity {
-    nodes: 6,
-    edges: 12,
-    slots: 4,
-};
+pub const MODEL_CAPACITY: Capacity = Capacity { nodes: 6, slots: 4 };
 
 /// `model_load`: the ONNX actor loader ([`Model::from_bytes`]). A file that
 /// loads must also run: one decision on a small observation, which must give

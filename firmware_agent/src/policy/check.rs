@@ -19,15 +19,15 @@
 //! order) and knows every tensor's rank, where they are constant its
 //! dimensions and integer values, and which tensors are laid out by node
 //! rows: `N`, the rows of `node_features`, is what the runtime's row ids
-//! (`edge_source`, `action_rows`, which `Policy` checks against the
-//! observation) index, and `E + 1`, the edges with one row appended, is
-//! what its edge ids (`incoming_edges`, which `Policy` writes itself, in
-//! `0..=E`) index. It accepts exactly the operators the exporter writes
+//! (`action_rows`, which `Policy` checks against the observation) index,
+//! and `N + 1`, the rows with one row appended, is what its padded row ids
+//! (`incoming_sources`, which `Policy` writes itself, in `0..=N`) index. It
+//! accepts exactly the operators the exporter writes
 //! (`model_export::export`), each with its number of inputs and outputs, and
 //! checks every axis, index, shape and range operand that tract would use
 //! unchecked; a `Gather` with indices that are not constant must take row
-//! ids from a tensor of `N` rows, or edge ids from a tensor of `E` rows with
-//! one row concatenated, as the exporter's do. It is no second type checker:
+//! ids from a tensor of `N` rows, or padded row ids from a tensor of `N`
+//! rows with one row concatenated, as the exporter's do. It is no second type checker:
 //! other dimensions are left to tract, which reports a mismatch as an
 //! error.
 //!
@@ -62,12 +62,12 @@ struct Known {
     single: bool,
     /// An integer tensor whose every value is a row id, in `0..N`.
     row_ids: bool,
-    /// Its first dimension is `E`, the plan's edges.
-    edge_rows: bool,
-    /// Its first dimension is `E + 1`: `E` rows and one more.
-    padded_edges: bool,
-    /// An integer tensor whose every value is an edge id, in `0..=E`.
-    edge_ids: bool,
+    /// Its first dimension is `N + 1`: `N` rows and one more.
+    padded_rows: bool,
+    /// An integer tensor whose every value is a padded row id, in `0..=N`.
+    padded_row_ids: bool,
+    /// Its second dimension is `N` (a tensor laid out slot by slot).
+    slot_major: bool,
 }
 
 impl Known {
@@ -110,16 +110,11 @@ pub(super) fn check_graph(proto: &pb::ModelProto) -> Result<(), String> {
             .map_or(0, |s| s.dim.len());
         let mut k = Known::of_rank(rank);
         match input.name.as_str() {
-            "node_features" => k.rows = true,
-            "edge_features" => k.edge_rows = true,
-            "edge_source" => {
-                k.row_ids = true;
-                k.edge_rows = true;
-            }
+            "node_features" | "incoming_edge_features" => k.rows = true,
             "action_rows" => k.row_ids = true,
-            "incoming_edges" => {
-                k.rows = true;
-                k.edge_ids = true;
+            "incoming_sources" => {
+                k.padded_row_ids = true;
+                k.slot_major = true;
             }
             _ => {}
         }
@@ -385,14 +380,15 @@ fn concat(node: &pb::NodeProto, inputs: &[&Known]) -> Result<Known, String> {
     let a = axis(node, 0, r)?;
     Ok(Known {
         rows: a > 0 && inputs.iter().all(|k| k.rows),
-        padded_edges: a == 0
-            && matches!(inputs, [edges, one] if edges.edge_rows && one.single && r > 0),
+        padded_rows: a == 0 && matches!(inputs, [rows, one] if rows.rows && one.single && r > 0),
         ..Known::of_rank(r)
     })
 }
 
 /// `ReduceSum` over constant axes, each within the rank, once; `keepdims`
-/// 0 or 1. The rows stay `N` unless the sum is over them.
+/// 0 or 1. The rows stay `N` unless the sum is over them; a sum over
+/// exactly the slots (axis 0) of a slot-major tensor, not kept, has rows
+/// `N`.
 fn reduce_sum(node: &pb::NodeProto, x: &Known, axes: &Known) -> Result<Known, String> {
     let axes = axes.ints.as_ref().ok_or("axes are not a constant")?;
     if axes.is_empty() {
@@ -422,8 +418,9 @@ fn reduce_sum(node: &pb::NodeProto, x: &Known, axes: &Known) -> Result<Known, St
         }
     }
     let rank = if keep { x.rank } else { x.rank - axes.len() };
+    let over_slots = x.slot_major && !keep && seen.iter().filter(|&&s| s).count() == 1 && seen[0];
     Ok(Known {
-        rows: x.rows && !seen[0],
+        rows: (x.rows && !seen[0]) || over_slots,
         ..Known::of_rank(rank)
     })
 }
@@ -432,7 +429,8 @@ fn reduce_sum(node: &pb::NodeProto, x: &Known, axes: &Known) -> Result<Known, St
 /// constant, every index within the gathered dimension (tract folds a
 /// constant `Gather` without a bounds check). Indices that are not
 /// constant must be row ids, gathered along the rows of a tensor of `N`
-/// rows: tract's `Gather` does not check them when it runs either.
+/// rows, or padded row ids along those of `N + 1` rows: tract's `Gather`
+/// does not check them when it runs either.
 fn gather(node: &pb::NodeProto, data: &Known, indices: &Known) -> Result<Known, String> {
     if data.rank == 0 {
         return Err("gathers from a scalar".into());
@@ -454,17 +452,14 @@ fn gather(node: &pb::NodeProto, data: &Known, indices: &Known) -> Result<Known, 
                 ..Known::of_rank(rank)
             })
         }
-        None if indices.row_ids && a == 0 && data.rows => Ok(Known {
-            edge_rows: indices.edge_rows && indices.rank == 1,
-            ..Known::of_rank(rank)
-        }),
-        None if indices.edge_ids && a == 0 && data.padded_edges => Ok(Known {
-            rows: indices.rows,
+        None if indices.row_ids && a == 0 && data.rows => Ok(Known::of_rank(rank)),
+        None if indices.padded_row_ids && a == 0 && data.padded_rows => Ok(Known {
+            slot_major: indices.slot_major && indices.rank == 2,
             ..Known::of_rank(rank)
         }),
         None => Err(
-            "indices that are not constant must be row ids (edge_source, action_rows) into \
-             a tensor of N rows, or edge ids (incoming_edges) into one of E + 1 rows"
+            "indices that are not constant must be row ids (action_rows) into a tensor of N \
+             rows, or padded row ids (incoming_sources) into one of N + 1 rows"
                 .into(),
         ),
     }
@@ -504,7 +499,7 @@ mod tests {
         t.int64_data = values.to_vec();
     }
 
-    /// The zero row the first `Concat` appends to the edge features.
+    /// The zero row the first `Concat` appends to the node features.
     fn first_zero_row(m: &mut pb::ModelProto) -> String {
         let concat = nodes(m).iter().find(|n| n.op_type == "Concat").unwrap();
         concat.input[1].clone()
@@ -523,8 +518,7 @@ mod tests {
     }
 
     /// The inputs that made tract 0.23.10 panic under `cargo fuzz`
-    /// (fuzz/regressions/model_load/), rebuilt from a shipped actor, and
-    /// the gathers by the runtime's edge ids.
+    /// (fuzz/regressions/model_load/), rebuilt from a shipped actor.
     #[test]
     fn what_made_tract_panic_is_refused() {
         // A constant Gather index past its data: folded without a bounds
@@ -557,41 +551,45 @@ mod tests {
         let out = m.graph.as_mut().unwrap().output.last_mut().unwrap();
         out.name.push('x');
         refused(&m, "is produced by no node");
-        // A Gather of the edge sources by themselves: indices that are row
-        // ids, but into a tensor of E rows, not N; tract's Gather runs off
+        // A Gather of the action rows by themselves: indices that are row
+        // ids, but into a tensor of G rows, not N; tract's Gather runs off
         // the end of it (an overflow, then a slice index out of bounds).
         let mut m = shipped("magec-lean-int8");
-        let source = contract::INPUTS[contract::EDGE_SOURCE_INPUT];
+        let rows = contract::INPUTS[contract::ACTION_ROWS_INPUT];
         let g = nodes(&mut m)
             .iter_mut()
-            .find(|n| n.op_type == "Gather" && n.input[1] == source)
+            .find(|n| n.op_type == "Reshape" && n.input[0] == rows)
+            .unwrap()
+            .output[0]
+            .clone();
+        let gather = nodes(&mut m)
+            .iter_mut()
+            .find(|n| n.op_type == "Gather" && n.input[1] == g)
             .unwrap();
-        g.input[0] = g.input[1].clone();
+        gather.input[0] = rows.into();
         refused(&m, "into a tensor of N rows");
     }
 
-    /// `incoming_edges` holds edge ids up to `E` inclusive: only a tensor
-    /// of `E` rows with exactly one row appended may be gathered by it, and
-    /// only a sum over its slot axis gives node rows again.
+    /// `incoming_sources` holds padded row ids, up to `N` inclusive: only a
+    /// tensor of `N` rows with exactly one row appended may be gathered by
+    /// it, and only a sum over its slot axis gives node rows again.
     #[test]
-    fn edge_ids_index_the_edges_and_one_more_row() {
-        let incoming = contract::INPUTS[contract::INCOMING_EDGES_INPUT];
-        let by_incoming = |m: &mut pb::ModelProto| -> usize {
+    fn padded_row_ids_index_the_rows_and_one_more() {
+        let sources = contract::INPUTS[contract::INCOMING_SOURCES_INPUT];
+        let by_sources = |m: &mut pb::ModelProto| -> usize {
             nodes(m)
                 .iter()
-                .position(|n| n.op_type == "Gather" && n.input[1] == incoming)
+                .position(|n| n.op_type == "Gather" && n.input[1] == sources)
                 .unwrap()
         };
-        // Gathered from the edge features themselves: index E is past them.
+        // Gathered from the node features themselves: index N is past them.
         let mut m = shipped("magec-lean");
-        let k = by_incoming(&mut m);
-        nodes(&mut m)[k].input[0] = contract::INPUTS[contract::EDGE_FEATURES_INPUT].into();
-        refused(&m, "or edge ids (incoming_edges) into one of E + 1 rows");
-        // From the node features: N rows, not E + 1.
-        let mut m = shipped("magec-lean");
-        let k = by_incoming(&mut m);
+        let k = by_sources(&mut m);
         nodes(&mut m)[k].input[0] = contract::INPUTS[contract::NODE_FEATURES_INPUT].into();
-        refused(&m, "or edge ids (incoming_edges) into one of E + 1 rows");
+        refused(
+            &m,
+            "or padded row ids (incoming_sources) into one of N + 1 rows",
+        );
         // Two rows appended instead of one: still refused (it would be safe,
         // but it is not what the exporter writes, and one row is what the
         // check can count).
@@ -599,12 +597,27 @@ mod tests {
         let zero_row = first_zero_row(&mut m);
         let z = initializer_mut(&mut m, &zero_row);
         z.dims[0] = 2;
-        z.raw_data = [0u8; 16].to_vec();
-        refused(&m, "or edge ids (incoming_edges) into one of E + 1 rows");
-        // A sum over the wrong axis leaves no node rows for the action rows.
+        z.raw_data = [z.raw_data.clone(), z.raw_data.clone()].concat();
+        refused(
+            &m,
+            "or padded row ids (incoming_sources) into one of N + 1 rows",
+        );
+        // A sum over the wrong axis, or keeping it, leaves no node rows for
+        // the action rows.
         let mut m = shipped("magec-lean-int8");
-        set_constant(&mut m, "ReduceSum", 1, &[0]);
+        set_constant(&mut m, "ReduceSum", 1, &[1]);
         refused(&m, "into a tensor of N rows");
+        // Over more axes, or with the slot axis kept, the rank is wrong.
+        let mut m = shipped("magec-lean-int8");
+        set_constant(&mut m, "ReduceSum", 1, &[0, 1]);
+        refused(&m, "inputs of different ranks");
+        let mut m = shipped("magec-lean-int8");
+        let sum = nodes(&mut m)
+            .iter_mut()
+            .find(|n| n.op_type == "ReduceSum")
+            .unwrap();
+        sum.attribute.retain(|a| a.name != "keepdims");
+        refused(&m, "inputs of different ranks");
         let mut m = shipped("magec-lean-int8");
         set_constant(&mut m, "ReduceSum", 1, &[3]);
         refused(&m, "axis 3 outside rank 3");
@@ -613,7 +626,7 @@ mod tests {
             .iter_mut()
             .find(|n| n.op_type == "ReduceSum")
             .unwrap();
-        sum.input[1] = incoming.into();
+        sum.input[1] = sources.into();
         refused(&m, "axes are not a constant");
     }
 

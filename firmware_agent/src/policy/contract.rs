@@ -7,20 +7,24 @@
 //! | input | type | shape |
 //! |---|---|---|
 //! | `node_features` | f32 | `[N, NODE_FEATURES]` |
-//! | `edge_features` | f32 | `[E, EDGE_FEATURES]` |
-//! | `edge_source` | i64 | `[E]` (rows of `node_features`) |
-//! | `incoming_edges` | i64 | `[N, S]`: row i's incoming edges, then `E` in each unused slot |
+//! | `incoming_edge_features` | f32 | `[N, EDGE_FEATURES]`: per row, the sum of its incoming edges' features |
+//! | `incoming_sources` | i64 | `[S, N]`: slot s of row i is the source row of row i's s-th incoming edge, `N` in each unused slot |
 //! | `action_rows` | i64 | `[G, MAX_DEGREE]` (rows of the action targets) |
 //! | `action_mask` | bool | `[G, MAX_DEGREE]` |
 //!
-//! `incoming_edges` lists, for every row, the edges that end there (indices
-//! into the edge inputs, in edge order), padded with `E`, one past the last
-//! edge: the graph gathers each layer's messages by it from the edges'
-//! messages with one zero row appended, and sums over the slots. `S`, the
-//! slots per row, is the plan's (`Capacity::slots`): the most edges any
-//! row can receive. It replaced version 1's `edge_target`, from which the
-//! graph built an `[N, E]` incidence matrix and multiplied it with every
-//! layer's messages: work that grew with nodes × edges.
+//! The graph gathers each layer's node states, with one zero row appended,
+//! by `incoming_sources` and sums over the slots (the first axis, so the
+//! sum runs over contiguous `[N, width]` blocks): with no bias on the
+//! message weights, a layer's incoming sum `Σ (h_src·W_node + f·W_edge)` is
+//! `(Σ h_src)·W_node + (Σ f)·W_edge`, so neither the edges nor their
+//! features reach the graph, only these per-row sums. `S`, the slots, is
+//! the plan's (`Capacity::slots`): the most edges any row can receive.
+//!
+//! Version 3 replaced version 2's `edge_features`, `edge_source` and
+//! `incoming_edges` (`[N, S]` edge ids), from which the graph gathered every
+//! edge's message and summed over a middle axis (tract's generic, slow
+//! reduction); version 2 had replaced version 1's `edge_target`, from which
+//! the graph built an `[N, E]` incidence matrix.
 //!
 //! Outputs: `probabilities` and `logits`, both f32 `[G, MAX_DEGREE]`; a
 //! masked slot has probability exactly 0. `G` is the number of graphs laid
@@ -31,30 +35,29 @@
 //! writes them (`model_export::export`).
 
 /// Input names, in the file's input order.
-pub const INPUTS: [&str; 6] = [
+pub const INPUTS: [&str; 5] = [
     "node_features",
-    "edge_features",
-    "edge_source",
-    "incoming_edges",
+    "incoming_edge_features",
+    "incoming_sources",
     "action_rows",
     "action_mask",
 ];
 /// Index of each input in [`INPUTS`].
 pub const NODE_FEATURES_INPUT: usize = 0;
-pub const EDGE_FEATURES_INPUT: usize = 1;
-pub const EDGE_SOURCE_INPUT: usize = 2;
-pub const INCOMING_EDGES_INPUT: usize = 3;
-pub const ACTION_ROWS_INPUT: usize = 4;
-pub const ACTION_MASK_INPUT: usize = 5;
+pub const INCOMING_EDGE_FEATURES_INPUT: usize = 1;
+pub const INCOMING_SOURCES_INPUT: usize = 2;
+pub const ACTION_ROWS_INPUT: usize = 3;
+pub const ACTION_MASK_INPUT: usize = 4;
 
 /// Output names, in the file's output order.
 pub const OUTPUTS: [&str; 2] = ["probabilities", "logits"];
 
 /// Metadata keys (ONNX `metadata_props`).
 pub const KEY_FORMAT: &str = "magec.format";
-/// Value of [`KEY_FORMAT`] for an actor file of this contract (version 1
-/// files took `edge_target`; re-export them from their checkpoint).
-pub const FORMAT_ACTOR: &str = "magec-actor-2";
+/// Value of [`KEY_FORMAT`] for an actor file of this contract (older
+/// versions took the edges themselves; re-export them from their
+/// checkpoint).
+pub const FORMAT_ACTOR: &str = "magec-actor-3";
 /// The observation contract's version (`observation::OBSERVATION_VERSION`).
 pub const KEY_OBSERVATION_VERSION: &str = "magec.observation_version";
 /// Action slots (`map::MAX_DEGREE`).

@@ -4,13 +4,14 @@
 //! [`Model`] loads, checks and optimises the file once at start-up;
 //! [`Policy`] runs it for one robot. The plan is built for fixed, padded
 //! sizes ([`Capacity`]: this map's nodes plus one agent node per fleet member
-//! and one spare row, and every directed edge those can have), so the input
+//! and one spare row, and the most edges a row can receive), so the input
 //! tensors are allocated once and each decision only overwrites them.
-//! Padding is exact, not approximate: unused rows have zero features,
-//! unused edges are self-loops on the spare row that no row lists as
-//! incoming, and every row's unused incoming slots point at the zero row the
-//! graph appends to the messages ([`incoming_edges`]), so every real row
-//! sums exactly its real edges.
+//! The observation's edges do not reach the graph as such: [`incoming`]
+//! turns them into each row's incoming sources and the sum of its incoming
+//! edges' features (`contract`). Padding is exact, not approximate: unused
+//! rows have zero features and receive nothing, and every row's unused
+//! incoming slots point at the zero row the graph appends to the node
+//! states, so every real row sums exactly its real edges.
 
 mod check;
 mod model;
@@ -68,64 +69,102 @@ pub fn model_bytes(name_or_path: &str) -> std::io::Result<std::borrow::Cow<'stat
 pub struct Capacity {
     /// Rows, the spare row included.
     pub nodes: usize,
-    /// Directed edges.
-    pub edges: usize,
-    /// Incoming-edge slots per row (`S` of `incoming_edges`).
+    /// Incoming-edge slots per row (`S` of `incoming_sources`).
     pub slots: usize,
 }
 
 impl Capacity {
     /// Room for any observation on `map` with up to `agents` agent nodes
-    /// (the ego and its peers): every map edge both ways, and per agent node
-    /// its link to the node it stands at and to that node's neighbours (an
-    /// agent on an edge has two links, never more), both ways. So a map
-    /// node receives at most its degree plus one link per agent, and an
-    /// agent node at most `1 + max_degree`.
+    /// (the ego and its peers). An agent node links, both ways, to the node
+    /// it stands at and to that node's neighbours (an agent on an edge has
+    /// two links, never more). So a map node receives at most its degree
+    /// plus one link per agent, and an agent node at most `1 + max_degree`.
     pub fn for_map(map: &Map, agents: usize) -> Capacity {
         let n = map.node_count();
         let max_degree = (0..n).map(|u| map.degree(u as u16)).max().unwrap_or(0);
         let links = 1 + max_degree.max(1);
         Capacity {
             nodes: n + agents + 1,
-            edges: 2 * map.edge_count() + 2 * agents * links,
             slots: (max_degree + agents).max(links),
         }
     }
 }
 
-/// Writes `table`, `[rows, slots]` row-major, the `incoming_edges` input:
-/// row i's slots hold the edges whose target is row i, in edge order, then
-/// `pad` (one past the plan's last edge). `filled` is scratch of at least
-/// `rows` entries. Fails, leaving the table unspecified, if a target is not
-/// a row or a row receives more than `slots` edges.
-pub fn incoming_edges(
-    targets: &[i64],
+/// The tables [`incoming`] writes: `sources`, `[slots, rows]` (slot-major,
+/// the `incoming_sources` input), and `feature_sums`, `[rows,
+/// EDGE_FEATURES]` (`incoming_edge_features`).
+pub struct IncomingTables<'a> {
+    pub sources: &'a mut [i64],
+    pub feature_sums: &'a mut [f32],
+}
+
+/// Writes the graph's two edge inputs from a list of directed edges
+/// (`source`, `target`: rows; `features`: `EDGE_FEATURES` per edge): slot
+/// `s` of row `i` holds the source of the `s`-th edge that ends at `i`, in
+/// edge order, and `rows` (the zero row the graph appends) in every unused
+/// slot; row `i`'s feature sum adds its incoming edges' features in edge
+/// order. `filled` is scratch of at least `rows` entries. Fails, leaving the
+/// tables unspecified, if an edge end is not a row or a row receives more
+/// than `slots` edges.
+pub fn incoming(
+    source: &[i64],
+    target: &[i64],
+    features: &[f32],
     rows: usize,
     slots: usize,
-    pad: i64,
-    table: &mut [i64],
+    tables: IncomingTables<'_>,
     filled: &mut [usize],
 ) -> Result<(), PolicyError> {
-    if table.len() != rows * slots || filled.len() < rows {
+    let IncomingTables {
+        sources,
+        feature_sums,
+    } = tables;
+    if sources.len() != rows * slots
+        || feature_sums.len() != rows * EDGE_FEATURES
+        || filled.len() < rows
+        || source.len() != target.len()
+        || features.len() != target.len() * EDGE_FEATURES
+    {
         return Err(PolicyError::Observation(format!(
-            "an incoming-edge table of {} slots for {rows} rows of {slots}",
-            table.len()
+            "incoming tables of {} slots and {} sums for {rows} rows of {slots}, from {} sources, \
+             {} targets and {} edge features",
+            sources.len(),
+            feature_sums.len(),
+            source.len(),
+            target.len(),
+            features.len()
         )));
     }
-    table.fill(pad);
+    sources.fill(rows as i64);
+    feature_sums.fill(0.0);
     filled[..rows].fill(0);
-    for (e, &t) in targets.iter().enumerate() {
-        let row = usize::try_from(t)
+    let row_of = |e: usize, end: &str, r: i64| {
+        usize::try_from(r)
             .ok()
             .filter(|&r| r < rows)
-            .ok_or_else(|| PolicyError::Observation(format!("edge {e} ends at row {t}")))?;
+            .ok_or_else(|| PolicyError::Observation(format!("edge {e} {end} at row {r}")))
+    };
+    for (e, ((&s, &t), f)) in source
+        .iter()
+        .zip(target)
+        .zip(features.chunks_exact(EDGE_FEATURES))
+        .enumerate()
+    {
+        let from = row_of(e, "starts", s)?;
+        let row = row_of(e, "ends", t)?;
         let slot = filled[row];
         if slot == slots {
             return Err(PolicyError::Observation(format!(
                 "row {row} receives more than the plan's {slots} edges"
             )));
         }
-        table[row * slots + slot] = e as i64;
+        sources[slot * rows + row] = from as i64;
+        for (sum, v) in feature_sums[row * EDGE_FEATURES..][..EDGE_FEATURES]
+            .iter_mut()
+            .zip(f)
+        {
+            *sum += v;
+        }
         filled[row] += 1;
     }
     Ok(())
@@ -223,8 +262,8 @@ pub struct Policy {
     /// In [`contract::INPUTS`] order. Held here between runs; tract gets a
     /// second reference during a run and drops it at its end, so the next
     /// decision can write them again without allocating.
-    inputs: [Arc<Tensor>; 6],
-    /// Scratch of [`incoming_edges`], one count per row.
+    inputs: [Arc<Tensor>; 5],
+    /// Scratch of [`incoming`], one count per row.
     filled: Vec<usize>,
     probabilities: [f32; MAX_DEGREE],
     selection: Selection,
@@ -243,11 +282,7 @@ impl std::fmt::Debug for Policy {
 impl Policy {
     /// Allocates the state and the input tensors.
     pub fn new(model: Arc<Model>, selection: Selection) -> Result<Policy, PolicyError> {
-        let Capacity {
-            nodes,
-            edges,
-            slots,
-        } = model.capacity();
+        let Capacity { nodes, slots } = model.capacity();
         let state =
             TypedSimpleState::new(&model.plan).map_err(|e| PolicyError::Run(format!("{e:#}")))?;
         let zeros = |dt: DatumType, shape: &[usize]| {
@@ -255,9 +290,8 @@ impl Policy {
         };
         let inputs = [
             zeros(DatumType::F32, &[nodes, NODE_FEATURES]),
-            zeros(DatumType::F32, &[edges, EDGE_FEATURES]),
-            zeros(DatumType::I64, &[edges]),
-            zeros(DatumType::I64, &[nodes, slots]),
+            zeros(DatumType::F32, &[nodes, EDGE_FEATURES]),
+            zeros(DatumType::I64, &[slots, nodes]),
             zeros(DatumType::I64, &[1, MAX_DEGREE]),
             zeros(DatumType::Bool, &[1, MAX_DEGREE]),
         ];
@@ -334,10 +368,8 @@ impl Policy {
     pub fn set_inputs(&mut self, obs: &ObservationView) -> Result<(), PolicyError> {
         let Capacity {
             nodes: cap_n,
-            edges: cap_e,
             slots,
         } = self.model.capacity();
-        let edges = obs.edge_source.len();
         let misfit = |what: String| Err(PolicyError::Observation(what));
         if obs.nodes == 0 || obs.nodes >= cap_n {
             return misfit(format!(
@@ -346,15 +378,11 @@ impl Policy {
                 cap_n - 1
             ));
         }
-        if edges > cap_e {
-            return misfit(format!("{edges} edges; the plan holds {cap_e}"));
+        if obs.node_features.len() != obs.nodes * NODE_FEATURES {
+            return misfit("buffer lengths disagree with the row count".into());
         }
-        if obs.node_features.len() != obs.nodes * NODE_FEATURES
-            || obs.edge_target.len() != edges
-            || obs.edge_features.len() != edges * EDGE_FEATURES
-        {
-            return misfit("buffer lengths disagree with the row and edge counts".into());
-        }
+        // Edge ends are checked against the plan's rows by `incoming`; the
+        // observation's own rows are the tighter bound.
         let in_range = |i: &i64| (0..obs.nodes as i64).contains(i);
         if !obs
             .edge_source
@@ -365,29 +393,33 @@ impl Policy {
         {
             return misfit("an edge end or action row is not a row of the observation".into());
         }
-        let spare = (cap_n - 1) as i64;
-        let [nf, ef, src, incoming, rows, mask] = &mut self.inputs;
+        let [nf, edge_sums, sources, rows, mask] = &mut self.inputs;
         let run_err = |e: TractError| PolicyError::Run(format!("{e:#}"));
         write(nf, |t: &mut [f32]| {
             t[..obs.node_features.len()].copy_from_slice(obs.node_features);
             t[obs.node_features.len()..].fill(0.0);
         })
         .map_err(run_err)?;
-        write(ef, |t: &mut [f32]| {
-            t[..obs.edge_features.len()].copy_from_slice(obs.edge_features);
-            t[obs.edge_features.len()..].fill(0.0);
-        })
-        .map_err(run_err)?;
-        write(src, |t: &mut [i64]| {
-            t[..edges].copy_from_slice(obs.edge_source);
-            t[edges..].fill(spare);
-        })
-        .map_err(run_err)?;
-        let filled = &mut self.filled;
-        write(incoming, |t: &mut [i64]| {
-            incoming_edges(obs.edge_target, cap_n, slots, cap_e as i64, t, filled)
-        })
-        .map_err(run_err)??;
+        // Both tables at once, in place (as `write` does for one).
+        let mut sums = Arc::make_mut(edge_sums)
+            .try_as_plain_ram_mut()
+            .map_err(run_err)?;
+        let mut table = Arc::make_mut(sources)
+            .try_as_plain_ram_mut()
+            .map_err(run_err)?;
+        let tables = IncomingTables {
+            sources: table.as_slice_mut::<i64>().map_err(run_err)?,
+            feature_sums: sums.as_slice_mut::<f32>().map_err(run_err)?,
+        };
+        incoming(
+            obs.edge_source,
+            obs.edge_target,
+            obs.edge_features,
+            cap_n,
+            slots,
+            tables,
+            &mut self.filled,
+        )?;
         write(rows, |t: &mut [i64]| t.copy_from_slice(obs.action_rows)).map_err(run_err)?;
         write(mask, |t: &mut [bool]| t.copy_from_slice(obs.action_mask)).map_err(run_err)?;
         Ok(())

@@ -228,10 +228,9 @@ fn read_info(
 }
 
 /// Element type and rank of each input of [`contract::INPUTS`].
-const INPUT_TYPES: [(pb::tensor_proto::DataType, usize); 6] = [
+const INPUT_TYPES: [(pb::tensor_proto::DataType, usize); 5] = [
     (pb::tensor_proto::DataType::Float, 2),
     (pb::tensor_proto::DataType::Float, 2),
-    (pb::tensor_proto::DataType::Int64, 1),
     (pb::tensor_proto::DataType::Int64, 2),
     (pb::tensor_proto::DataType::Int64, 2),
     (pb::tensor_proto::DataType::Bool, 2),
@@ -310,13 +309,12 @@ fn check_interface(proto: &pb::ModelProto, origin: &str) -> Result<(), PolicyErr
 
 /// tract: bind the inputs to the padded sizes, type, optimise, plan.
 fn optimise(proto: &pb::ModelProto, capacity: Capacity) -> TractResult<Arc<TypedSimplePlan>> {
-    let (n, e, s) = (capacity.nodes, capacity.edges, capacity.slots);
+    let (n, s) = (capacity.nodes, capacity.slots);
     let mut model = tract_onnx::onnx().model_for_proto_model(proto)?;
     let facts = [
         f32::fact([n, NODE_FEATURES]),
-        f32::fact([e, EDGE_FEATURES]),
-        i64::fact([e]),
-        i64::fact([n, s]),
+        f32::fact([n, EDGE_FEATURES]),
+        i64::fact([s, n]),
         i64::fact([1, MAX_DEGREE]),
         bool::fact([1, MAX_DEGREE]),
     ];

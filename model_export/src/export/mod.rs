@@ -4,11 +4,11 @@
 //! (`firmware_agent::policy::contract`).
 //!
 //! The graph computes exactly [`Actor::forward`] followed by a softmax:
-//! per message-passing layer `ReLU([h | Σf]·[W_r; W_edge] + b +
-//! Σ Gather(h·W_node, source))`, `Σ` the sum over each node's incoming
-//! edges (the scatter-add of training, here a gather by the
-//! `incoming_edges` table and a sum over its slots) and `f` the edge
-//! features (see `Writer::message_passing`); the layers'
+//! per message-passing layer `ReLU([h | Σh_src | Σf]·[W_r; W_node; W_edge]
+//! + b)`, `Σ` the sum over each node's incoming edges (the scatter-add of
+//! training, here a gather by the `incoming_sources` table and a sum over
+//! its slots), `h_src` the edges' source states and `f` their features,
+//! summed by the runtime (see `Writer::message_passing`); the layers'
 //! outputs at the action rows, concatenated and projected (JK); the scorer
 //! MLP; the masked scores through the selector's Linear → ReLU →
 //! `LayerNormalization` blocks; the head; masked slots set to
@@ -111,33 +111,37 @@ pub fn actor_graph(
         probes: Vec::new(),
         quantised: Vec::new(),
     };
-    let (n, e, g) = (Dim::Named("N"), Dim::Named("E"), Dim::Named("G"));
+    let (n, g) = (Dim::Named("N"), Dim::Named("G"));
     let slots = Dim::Fixed(MAX_DEGREE);
     let names = contract::INPUTS;
     let nf =
         w.g.input(names[0], DataType::Float, &[n, Dim::Fixed(NODE_FEATURES)]);
-    let ef =
-        w.g.input(names[1], DataType::Float, &[e, Dim::Fixed(EDGE_FEATURES)]);
-    let source = w.g.input(names[2], DataType::Int64, &[e]);
-    let incoming = w.g.input(names[3], DataType::Int64, &[n, Dim::Named("S")]);
-    let rows = w.g.input(names[4], DataType::Int64, &[g, slots]);
-    let mask = w.g.input(names[5], DataType::Bool, &[g, slots]);
+    let tf =
+        w.g.input(names[1], DataType::Float, &[n, Dim::Fixed(EDGE_FEATURES)]);
+    let sources = w.g.input(names[2], DataType::Int64, &[Dim::Named("S"), n]);
+    let rows = w.g.input(names[3], DataType::Int64, &[g, slots]);
+    let mask = w.g.input(names[4], DataType::Bool, &[g, slots]);
 
-    let layer_outputs = w.message_passing(actor, &nf, &ef, &source, &incoming)?;
+    let layer_outputs = w.message_passing(actor, &nf, &tf, &sources)?;
 
-    // Jumping knowledge at the action rows (row-wise, so gather first).
+    // Jumping knowledge at the action rows: the layers' outputs side by
+    // side, then one gather of the action rows. (Gathered layer by layer
+    // and then concatenated, tract splits the product over the
+    // concatenation into one product per layer: three gathers, three
+    // packings and three products where this is one of each.)
     let flat = w.g.i64s("shape", &[1], &[-1]);
     let flat_rows = w.g.op("Reshape", &[&rows, &flat], &[]);
-    let gathered: Vec<String> = layer_outputs
-        .iter()
-        .map(|o| w.g.op("Gather", &[o, &flat_rows], &[Attr::Int("axis", 0)]))
-        .collect();
-    let refs: Vec<&str> = gathered.iter().map(String::as_str).collect();
-    let jk_in = if refs.len() == 1 {
-        gathered[0].clone()
+    let refs: Vec<&str> = layer_outputs.iter().map(String::as_str).collect();
+    let all_layers = if refs.len() == 1 {
+        layer_outputs[0].clone()
     } else {
         w.g.op("Concat", &refs, &[Attr::Int("axis", 1)])
     };
+    let jk_in = w.g.op(
+        "Gather",
+        &[&all_layers, &flat_rows],
+        &[Attr::Int("axis", 0)],
+    );
     let mut x = w.linear(&jk_in, &actor.jk, Stage::Scorer)?;
 
     // Scorer.
@@ -222,93 +226,80 @@ struct Writer<'a> {
 impl Writer<'_> {
     /// The message-passing layers' outputs, `[N, hidden]` each.
     ///
-    /// The sum of each node's incoming messages gathers the edges' messages,
-    /// with one zero row appended, by `incoming_edges` (`[N, S]`, edge ids,
-    /// `E` for an unused slot) and sums over the slots: `N·S` rows copied
-    /// and added per layer. Format 1 multiplied an `[N, E]` incidence matrix
-    /// with the messages instead (`N·E` multiply-adds per column), which
-    /// took most of a decision on a 200-node map; tract's `ScatterElements`
-    /// walks the messages one element at a time with dynamic indices, and
-    /// its summing `ScatterND` cost about 0.5 µs per edge. A layer's
-    /// incoming sum `Σ(Gather(h·W_node, source) + f·W_edge)` is
-    /// `ΣGather(h·W_node, source) + (Σf)·W_edge`: the edge features are
-    /// summed per node once (`tf`, `[N, EDGE_FEATURES]`) and their product
-    /// joins the root's, `[h | tf]·[W_root; W_edge]`, so no layer multiplies
-    /// every edge by a two-row weight.
+    /// A layer is linear before its ReLU, and its message weights have no
+    /// bias, so the sum of its incoming messages `Σ(h_src·W_node +
+    /// f·W_edge)` is `(Σh_src)·W_node + (Σf)·W_edge`: the graph sums the
+    /// source states (the layer's input with one zero row appended,
+    /// gathered by `incoming_sources`, `[S, N]`, and summed over the slots:
+    /// `S` contiguous `[N, width]` blocks added, tract's fast reduction)
+    /// and multiplies `[h | Σh_src | Σf]` by the stacked weight once; `Σf`
+    /// is the runtime's `incoming_edge_features`. Format 2 gathered every
+    /// edge's message `h_src·W_node` by the edge sources, then those by
+    /// edge ids into `[N, S, width]`, and summed over that middle axis,
+    /// which tract does element by element: its four reductions took a
+    /// quarter of a decision. Format 1 multiplied an `[N, E]` incidence
+    /// matrix with the messages.
     fn message_passing(
         &mut self,
         actor: &Actor,
         nf: &str,
-        ef: &str,
-        source: &str,
-        incoming: &str,
+        tf: &str,
+        sources: &str,
     ) -> Result<Vec<String>, ExportError> {
-        let slots = self.g.i64s("c", &[1], &[1]);
-        // One zero row per width (the edge features', the messages').
+        let slot_axis = self.g.i64s("c", &[1], &[0]);
+        // One zero row per input width.
         let mut zeros: Vec<(usize, String)> = Vec::new();
-        let mut zero_row = |g: &mut Graph, width: usize| match zeros.iter().find(|z| z.0 == width) {
-            Some((_, name)) => name.clone(),
-            None => {
-                let name = g.f32s("z", &[1, width], &vec![0.0; width]);
-                zeros.push((width, name.clone()));
-                name
-            }
-        };
-        let zero = zero_row(&mut self.g, EDGE_FEATURES);
-        let tf = self.sum_incoming(ef, &zero, incoming, &slots);
         let mut h = nf.to_string();
         let mut outputs = Vec::with_capacity(actor.layers.len());
         for layer in &actor.layers {
-            let with_edges = self.g.op("Concat", &[&h, &tf], &[Attr::Int("axis", 1)]);
-            let root = self.root_product(&with_edges, layer)?;
-            let node = self.linear(&h, &layer.lin_node, Stage::Scorer)?;
-            let messages = self
+            let [width, _] = layer.lin_node.weight.val().dims();
+            let zero = match zeros.iter().find(|z| z.0 == width) {
+                Some((_, name)) => name.clone(),
+                None => {
+                    let name = self.g.f32s("z", &[1, width], &vec![0.0; width]);
+                    zeros.push((width, name.clone()));
+                    name
+                }
+            };
+            let padded = self.g.op("Concat", &[&h, &zero], &[Attr::Int("axis", 0)]);
+            let per_slot = self
                 .g
-                .op("Gather", &[&node, source], &[Attr::Int("axis", 0)]);
-            let [_, width] = layer.lin_node.weight.val().dims();
-            let zero = zero_row(&mut self.g, width);
-            let summed_in = self.sum_incoming(&messages, &zero, incoming, &slots);
-            let summed = self.g.op("Add", &[&root, &summed_in], &[]);
-            h = self.g.op("Relu", &[&summed], &[]);
+                .op("Gather", &[&padded, sources], &[Attr::Int("axis", 0)]);
+            let summed_in = self.g.op(
+                "ReduceSum",
+                &[&per_slot, &slot_axis],
+                &[Attr::Int("keepdims", 0)],
+            );
+            let x = self
+                .g
+                .op("Concat", &[&h, &summed_in, tf], &[Attr::Int("axis", 1)]);
+            let y = self.layer_product(&x, layer)?;
+            h = self.g.op("Relu", &[&y], &[]);
             outputs.push(h.clone());
         }
         Ok(outputs)
     }
 
-    /// `[N, width]`: per row, the sum of `per_edge` (`[E, width]`) over the
-    /// row's incoming edges; `zero` is a `[1, width]` zero row, `slots` the
-    /// constant axis `[1]`.
-    fn sum_incoming(&mut self, per_edge: &str, zero: &str, incoming: &str, slots: &str) -> String {
-        let padded = self
-            .g
-            .op("Concat", &[per_edge, zero], &[Attr::Int("axis", 0)]);
-        let per_slot = self
-            .g
-            .op("Gather", &[&padded, incoming], &[Attr::Int("axis", 0)]);
-        self.g.op(
-            "ReduceSum",
-            &[&per_slot, slots],
-            &[Attr::Int("keepdims", 0)],
-        )
-    }
-
-    /// `[h | tf]·[W_root; W_edge] + b`: the root's weight as stored for
-    /// an f32 product ([`stored_weight`](Writer::stored_weight)), the edge
-    /// rows in f32 (two rows on raw features, the most sensitive to
-    /// rounding; see the module documentation).
-    fn root_product(&mut self, x: &str, layer: &SageLayer) -> Result<String, ExportError> {
+    /// `[h | Σh_src | Σf]·[W_r; W_node; W_edge] + b`: the root's and the
+    /// node weights as stored for an f32 product
+    /// ([`stored_weight`](Writer::stored_weight)), the edge rows in f32
+    /// (two rows on raw features, the most sensitive to rounding; see the
+    /// module documentation).
+    fn layer_product(&mut self, x: &str, layer: &SageLayer) -> Result<String, ExportError> {
         let [k, n] = layer.lin_root.weight.val().dims();
         let root = host(&layer.lin_root.weight)?;
+        let node = host(&layer.lin_node.weight)?;
         let edge = host(&layer.lin_edge.weight)?;
         let weight = match self.mode {
             Mode::Int8(_) if quantisable(k, n) => {
                 let r = self.stored_weight(&root, k, n);
+                let m = self.stored_weight(&node, k, n);
                 let e = self.g.f32s("w", &[EDGE_FEATURES, n], &edge);
-                self.g.op("Concat", &[&r, &e], &[Attr::Int("axis", 0)])
+                self.g.op("Concat", &[&r, &m, &e], &[Attr::Int("axis", 0)])
             }
             _ => {
-                let both: Vec<f32> = root.iter().chain(&edge).copied().collect();
-                self.g.f32s("weight", &[k + EDGE_FEATURES, n], &both)
+                let all: Vec<f32> = root.iter().chain(&node).chain(&edge).copied().collect();
+                self.g.f32s("weight", &[2 * k + EDGE_FEATURES, n], &all)
             }
         };
         let product = self.g.op("MatMul", &[x, &weight], &[]);

@@ -161,33 +161,33 @@ pub fn calibrate(
 /// Runs a plan with symbolic sizes on a host batch: every output, flat.
 pub fn run_batch(plan: &Arc<TypedSimplePlan>, obs: &ObsBatch) -> Result<Vec<Vec<f32>>, String> {
     validate_batch(obs).map_err(|e| e.to_string())?;
-    let edges = obs.edge_source.len();
-    let slots = policy::most_incoming(&obs.edge_target, obs.nodes);
-    let mut incoming = vec![0i64; obs.nodes * slots];
-    let mut filled = vec![0usize; obs.nodes];
-    policy::incoming_edges(
+    let rows = obs.nodes;
+    let slots = policy::most_incoming(&obs.edge_target, rows);
+    let mut sources = vec![0i64; slots * rows];
+    let mut feature_sums = vec![0f32; rows * EDGE_FEATURES];
+    let mut filled = vec![0usize; rows];
+    policy::incoming(
+        &obs.edge_source,
         &obs.edge_target,
-        obs.nodes,
+        &obs.edge_features,
+        rows,
         slots,
-        edges as i64,
-        &mut incoming,
+        policy::IncomingTables {
+            sources: &mut sources,
+            feature_sums: &mut feature_sums,
+        },
         &mut filled,
     )
     .map_err(|e| e.to_string())?;
     let t = |r: TractResult<Tensor>| r.map_err(|e| format!("{e:#}"));
     let inputs: TVec<TValue> = tvec![
         t(Tensor::from_shape(
-            &[obs.nodes, NODE_FEATURES],
+            &[rows, NODE_FEATURES],
             &obs.node_features
         ))?
         .into(),
-        t(Tensor::from_shape(
-            &[edges, EDGE_FEATURES],
-            &obs.edge_features
-        ))?
-        .into(),
-        t(Tensor::from_shape(&[edges], &obs.edge_source))?.into(),
-        t(Tensor::from_shape(&[obs.nodes, slots], &incoming))?.into(),
+        t(Tensor::from_shape(&[rows, EDGE_FEATURES], &feature_sums))?.into(),
+        t(Tensor::from_shape(&[slots, rows], &sources))?.into(),
         t(Tensor::from_shape(
             &[obs.graphs, MAX_DEGREE],
             &obs.action_rows
