@@ -48,6 +48,28 @@ const MAX_ITEMS: usize = 10_000;
 /// `ReduceSum` takes its axes as an input).
 const OPSETS: std::ops::RangeInclusive<i64> = 13..=21;
 
+/// The operators the exporter writes, each with the fewest and most inputs
+/// it writes them with: exactly what `operators` registers with tract (a
+/// test there holds the two lists equal).
+pub(super) const OPERATORS: [(&str, usize, usize); 16] = [
+    ("Add", 2, 2),
+    ("Cast", 1, 1),
+    ("Concat", 1, usize::MAX),
+    ("DequantizeLinear", 2, 2),
+    ("Gather", 2, 2),
+    ("Identity", 1, 1),
+    ("LayerNormalization", 3, 3),
+    ("MatMul", 2, 2),
+    ("MatMulInteger", 3, 3),
+    ("Mul", 2, 2),
+    ("QuantizeLinear", 3, 3),
+    ("ReduceSum", 2, 2),
+    ("Relu", 1, 1),
+    ("Reshape", 2, 2),
+    ("Softmax", 1, 1),
+    ("Where", 3, 3),
+];
+
 /// What is known of a tensor while walking the graph.
 #[derive(Clone, Debug, Default)]
 struct Known {
@@ -272,15 +294,11 @@ fn check_node(node: &pb::NodeProto, known: &HashMap<&str, Known>) -> Result<Know
     if !(node.domain.is_empty() || node.domain == "ai.onnx") {
         return Err(format!("domain {:?}", node.domain));
     }
-    let (min_in, max_in) = match node.op_type.as_str() {
-        "Add" | "Gather" | "MatMul" | "Mul" | "ReduceSum" | "Reshape" => (2, 2),
-        "Cast" | "Identity" | "Relu" | "Softmax" => (1, 1),
-        "Where" => (3, 3),
-        "DequantizeLinear" | "QuantizeLinear" => (2, 3),
-        "LayerNormalization" => (2, 3),
-        "MatMulInteger" => (2, 4),
-        "Concat" => (1, usize::MAX),
-        other => return Err(format!("operator {other:?} is not one the exporter writes")),
+    let Some(&(_, min_in, max_in)) = OPERATORS.iter().find(|o| o.0 == node.op_type) else {
+        return Err(format!(
+            "operator {:?} is not one the exporter writes",
+            node.op_type
+        ));
     };
     if !(min_in..=max_in).contains(&node.input.len()) {
         return Err(format!("{} inputs", node.input.len()));

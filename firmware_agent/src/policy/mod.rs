@@ -15,6 +15,7 @@
 
 mod check;
 mod model;
+mod operators;
 mod profile;
 
 pub mod contract;

@@ -307,10 +307,20 @@ fn check_interface(proto: &pb::ModelProto, origin: &str) -> Result<(), PolicyErr
     Ok(())
 }
 
-/// tract: bind the inputs to the padded sizes, type, optimise, plan.
+/// tract: bind the inputs to the padded sizes, type, optimise, plan; the
+/// file read with this crate's operators only ([`operators`](super::operators)).
 fn optimise(proto: &pb::ModelProto, capacity: Capacity) -> TractResult<Arc<TypedSimplePlan>> {
+    optimise_with(&super::operators::framework(), proto, capacity)
+}
+
+/// [`optimise`] with the operators of `framework`.
+fn optimise_with(
+    framework: &tract_onnx::Onnx,
+    proto: &pb::ModelProto,
+    capacity: Capacity,
+) -> TractResult<Arc<TypedSimplePlan>> {
     let (n, s) = (capacity.nodes, capacity.slots);
-    let mut model = tract_onnx::onnx().model_for_proto_model(proto)?;
+    let mut model = framework.model_for_proto_model(proto)?;
     let facts = [
         f32::fact([n, NODE_FEATURES]),
         f32::fact([n, EDGE_FEATURES]),
@@ -330,4 +340,78 @@ fn optimise(proto: &pb::ModelProto, capacity: Capacity) -> TractResult<Arc<Typed
         )));
     }
     Ok(plan)
+}
+
+#[cfg(test)]
+mod tests {
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    use super::*;
+    use crate::policy::SHIPPED_MODELS;
+
+    /// A random input within the contract: any features, sources in
+    /// `0..=N` (`N` the zero row), action rows in `0..N`, one valid slot at
+    /// least.
+    fn random_inputs(rng: &mut ChaCha8Rng, capacity: Capacity) -> TVec<TValue> {
+        let (n, s) = (capacity.nodes, capacity.slots);
+        let floats = |rng: &mut ChaCha8Rng, len: usize| -> Vec<f32> {
+            (0..len).map(|_| rng.random_range(-1.0..2.0)).collect()
+        };
+        let nf = floats(rng, n * NODE_FEATURES);
+        let tf = floats(rng, n * EDGE_FEATURES);
+        let sources: Vec<i64> = (0..s * n).map(|_| rng.random_range(0..=n as i64)).collect();
+        let rows: Vec<i64> = (0..MAX_DEGREE)
+            .map(|_| rng.random_range(0..n as i64))
+            .collect();
+        let mut mask: Vec<bool> = (0..MAX_DEGREE).map(|_| rng.random_bool(0.5)).collect();
+        mask[0] = true;
+        tvec![
+            Tensor::from_shape(&[n, NODE_FEATURES], &nf).unwrap().into(),
+            Tensor::from_shape(&[n, EDGE_FEATURES], &tf).unwrap().into(),
+            Tensor::from_shape(&[s, n], &sources).unwrap().into(),
+            Tensor::from_shape(&[1, MAX_DEGREE], &rows).unwrap().into(),
+            Tensor::from_shape(&[1, MAX_DEGREE], &mask).unwrap().into(),
+        ]
+    }
+
+    /// The shipped actors read with this crate's operators plan the same
+    /// nodes as with every tract-onnx operator, and compute the same bits.
+    #[test]
+    fn the_register_plans_what_tract_onnx_plans() {
+        let capacity = Capacity {
+            nodes: 47,
+            slots: 10,
+        };
+        for (name, bytes) in SHIPPED_MODELS {
+            let proto = pb::ModelProto::decode(*bytes).unwrap();
+            let ours = optimise(&proto, capacity).unwrap();
+            let full = optimise_with(&tract_onnx::onnx(), &proto, capacity).unwrap();
+            let ops = |plan: &TypedSimplePlan| -> Vec<String> {
+                plan.model()
+                    .nodes()
+                    .iter()
+                    .map(|n| format!("{} {}", n.name, n.op().name()))
+                    .collect()
+            };
+            assert_eq!(ops(&ours), ops(&full), "{name}: the plans differ");
+            let mut rng = ChaCha8Rng::seed_from_u64(7);
+            for k in 0..50 {
+                let inputs = random_inputs(&mut rng, capacity);
+                let a = ours.run(inputs.clone()).unwrap();
+                let b = full.run(inputs).unwrap();
+                for (x, y) in a.iter().zip(&b) {
+                    let bits = |t: &TValue| -> Vec<u32> {
+                        let view = t.try_as_plain_ram().unwrap();
+                        view.as_slice::<f32>()
+                            .unwrap()
+                            .iter()
+                            .map(|v| v.to_bits())
+                            .collect()
+                    };
+                    assert_eq!(bits(x), bits(y), "{name}, input {k}: the outputs differ");
+                }
+            }
+        }
+    }
 }
