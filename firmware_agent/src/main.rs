@@ -102,7 +102,10 @@ struct Cli {
     /// Seed of the strategy's tie-breaking.
     #[arg(long)]
     seed: Option<u64>,
-    /// Log lines on stderr as text or as JSON (one object per line, for tools).
+    /// Log lines on stderr as text or as JSON (one object per line, for
+    /// tools). Which lines: the environment variable MAGEC_LOG, `level` or
+    /// `target=level` directives, comma-separated (default
+    /// `info,zenoh=warn`).
     #[arg(long, value_enum, default_value_t = LogFormat::Text)]
     log_format: LogFormat,
     /// Print the resolved configuration as JSON and exit.
@@ -179,7 +182,10 @@ fn resolve(cli: &Cli) -> Result<AgentConfig, ConfigError> {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    init_logging(cli.log_format);
+    if let Err(e) = init_logging(cli.log_format) {
+        eprintln!("firmware-agent: {e}");
+        return ExitCode::from(2);
+    }
     let config = match resolve(&cli).and_then(|c| c.check().map(|_| c)) {
         Ok(c) => c,
         Err(e) => {
@@ -204,16 +210,33 @@ fn main() -> ExitCode {
     }
 }
 
-fn init_logging(format: LogFormat) {
-    let filter = tracing_subscriber::EnvFilter::try_from_env("MAGEC_LOG")
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,zenoh=warn"));
-    let builder = tracing_subscriber::fmt()
-        .with_env_filter(filter)
-        .with_writer(std::io::stderr);
+/// Logs to stderr, filtered by `MAGEC_LOG` (tracing's target directives:
+/// `level` or `target=level`, comma-separated; default `info,zenoh=warn`).
+/// A `Targets` filter, not an `EnvFilter`: the latter parses its directives
+/// with a regex engine (and matches span fields with another), which made
+/// 262 144 bytes of the onboard aarch64 binary (2026-12-24) for span and
+/// field filters the agent's logs do not need.
+fn init_logging(format: LogFormat) -> Result<(), String> {
+    use tracing_subscriber::filter::Targets;
+    use tracing_subscriber::prelude::*;
+    let filter: Targets = match std::env::var("MAGEC_LOG") {
+        Ok(text) => text.parse().map_err(|e| {
+            format!("MAGEC_LOG={text:?}: {e} (expected level or target=level, comma-separated)")
+        })?,
+        Err(std::env::VarError::NotPresent) => Targets::new()
+            .with_default(tracing::Level::INFO)
+            .with_target("zenoh", tracing::Level::WARN),
+        Err(std::env::VarError::NotUnicode(_)) => {
+            return Err("MAGEC_LOG is not valid UTF-8".into());
+        }
+    };
+    let layer = tracing_subscriber::fmt::layer().with_writer(std::io::stderr);
+    let registry = tracing_subscriber::registry().with(filter);
     match format {
-        LogFormat::Text => builder.init(),
-        LogFormat::Json => builder.json().flatten_event(true).init(),
+        LogFormat::Text => registry.with(layer).init(),
+        LogFormat::Json => registry.with(layer.json().flatten_event(true)).init(),
     }
+    Ok(())
 }
 
 #[derive(Debug, thiserror::Error)]
