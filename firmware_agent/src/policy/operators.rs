@@ -521,6 +521,12 @@ impl Expansion for MatMulInteger {
         wires.push(model.add_const(format!("{prefix}.c0"), tensor0(0i32))?);
         wires.push(model.add_const(format!("{prefix}.c_scale"), tensor0(1f32))?);
         let rank = model.outlet_fact(wires[0])?.rank();
+        // tract-onnx subtracts 2 unchecked here; an operand of rank 1 (which
+        // no exporter writes) would wrap.
+        ensure!(
+            rank >= 2,
+            "MatMulInteger {prefix}: operands of rank {rank}, expected at least 2"
+        );
         let ranks = wires
             .iter()
             .map(|w| Ok(model.outlet_fact(*w)?.rank()))
