@@ -436,7 +436,7 @@ fn reduce_sum(node: &pb::NodeProto, x: &Known, axes: &Known) -> Result<Known, St
         }
     }
     let rank = if keep { x.rank } else { x.rank - axes.len() };
-    let over_slots = x.slot_major && !keep && seen.iter().filter(|&&s| s).count() == 1 && seen[0];
+    let over_slots = x.slot_major && !keep && axes.len() == 1 && seen[0];
     Ok(Known {
         rows: (x.rows && !seen[0]) || over_slots,
         ..Known::of_rank(rank)
@@ -502,6 +502,11 @@ mod tests {
     fn initializer_mut<'a>(m: &'a mut pb::ModelProto, name: &str) -> &'a mut pb::TensorProto {
         let g = m.graph.as_mut().unwrap();
         g.initializer.iter_mut().find(|t| t.name == name).unwrap()
+    }
+
+    /// The first node of operator `op`.
+    fn first<'a>(m: &'a mut pb::ModelProto, op: &str) -> &'a mut pb::NodeProto {
+        nodes(m).iter_mut().find(|n| n.op_type == op).unwrap()
     }
 
     /// Replaces the int64 constant named by input `k` of the first `op`.
@@ -630,20 +635,14 @@ mod tests {
         set_constant(&mut m, "ReduceSum", 1, &[0, 1]);
         refused(&m, "inputs of different ranks");
         let mut m = shipped("magec-lean-int8");
-        let sum = nodes(&mut m)
-            .iter_mut()
-            .find(|n| n.op_type == "ReduceSum")
-            .unwrap();
+        let sum = first(&mut m, "ReduceSum");
         sum.attribute.retain(|a| a.name != "keepdims");
         refused(&m, "inputs of different ranks");
         let mut m = shipped("magec-lean-int8");
         set_constant(&mut m, "ReduceSum", 1, &[3]);
         refused(&m, "axis 3 outside rank 3");
         let mut m = shipped("magec-lean");
-        let sum = nodes(&mut m)
-            .iter_mut()
-            .find(|n| n.op_type == "ReduceSum")
-            .unwrap();
+        let sum = first(&mut m, "ReduceSum");
         sum.input[1] = sources.into();
         refused(&m, "axes are not a constant");
     }

@@ -15,9 +15,11 @@
 //! `ReduceSum` with its axes as an input, `LayerNormalization`,
 //! `QuantizeLinear`, `DequantizeLinear`, `MatMulInteger`); here they are
 //! written again for what the exporter writes, from tract-core's public
-//! operators, and anything else (a per-axis `QuantizeLinear`, a second
-//! `LayerNormalization` output, a zero point on `DequantizeLinear`) is an
-//! error that names the node.
+//! operators, and any other variant (a per-axis `QuantizeLinear`, a stash
+//! type other than f32, blocked quantisation) is an error that names the
+//! node. The number of inputs and outputs of each is the check's
+//! (`check::OPERATORS`, one output each), which runs first; the builders
+//! do not count them again (each operator's inference rules still do).
 //!
 //! It must not check the graph (`check` does) or plan it (`model` does).
 
@@ -75,7 +77,7 @@ pub(super) fn framework() -> tract_onnx::Onnx {
     reg.insert("LayerNormalization", layer_norm);
     reg.insert("QuantizeLinear", quantize_linear);
     reg.insert("DequantizeLinear", dequantize_linear);
-    reg.insert("MatMulInteger", mat_mul_integer);
+    reg.insert("MatMulInteger", |_, _| Ok((expand(MatMulInteger), vec![])));
     tract_onnx::Onnx {
         op_register: reg,
         ..tract_onnx::Onnx::default()
@@ -103,9 +105,6 @@ fn cast_op(_: &ParsingContext, node: &NodeProto) -> Built {
 
 /// `ReduceSum` of opset 13: the axes are a constant second input.
 fn reduce_sum(_: &ParsingContext, node: &NodeProto) -> Built {
-    if node.input.len() != 2 {
-        return Err(unsupported(node, "a sum without an axes input"));
-    }
     if node
         .get_attr_opt::<i64>("noop_with_empty_axes")?
         .unwrap_or(0)
@@ -192,12 +191,6 @@ impl Expansion for ReduceSum {
 
 /// `LayerNormalization` with its scale and bias, f32, one output.
 fn layer_norm(_: &ParsingContext, node: &NodeProto) -> Built {
-    if node.input.len() != 3 {
-        return Err(unsupported(node, "a layer norm without a bias"));
-    }
-    if node.output.iter().skip(1).any(|o| !o.is_empty()) {
-        return Err(unsupported(node, "a mean or inverse deviation output"));
-    }
     if node
         .get_attr_opt::<DatumType>("stash_type")?
         .unwrap_or(DatumType::F32)
@@ -337,14 +330,18 @@ fn constant(model: &TypedModel, input: OutletId, what: &str) -> TractResult<Arc<
         .with_context(|| format!("{what} is not a constant"))
 }
 
-/// `QuantizeLinear` to uint8 with one scale and one zero point.
-fn quantize_linear(_: &ParsingContext, node: &NodeProto) -> Built {
-    if node.input.len() != 3 {
-        return Err(unsupported(node, "a quantisation without a zero point"));
-    }
+/// Refuses blocked quantisation (`block_size`, opset 21), which neither
+/// quantisation builder reads.
+fn unblocked(node: &NodeProto) -> TractResult<()> {
     if node.get_attr_opt::<i64>("block_size")?.unwrap_or(0) != 0 {
         return Err(unsupported(node, "blocked quantisation"));
     }
+    Ok(())
+}
+
+/// `QuantizeLinear` to uint8 with one scale and one zero point.
+fn quantize_linear(_: &ParsingContext, node: &NodeProto) -> Built {
+    unblocked(node)?;
     Ok((expand(QuantizeLinear), vec![]))
 }
 
@@ -391,12 +388,7 @@ impl Expansion for QuantizeLinear {
 /// `DequantizeLinear` of int8 weights, without a zero point (symmetric),
 /// one scale or one per slice along `axis`.
 fn dequantize_linear(_: &ParsingContext, node: &NodeProto) -> Built {
-    if node.input.len() != 2 {
-        return Err(unsupported(node, "a dequantisation with a zero point"));
-    }
-    if node.get_attr_opt::<i64>("block_size")?.unwrap_or(0) != 0 {
-        return Err(unsupported(node, "blocked quantisation"));
-    }
+    unblocked(node)?;
     let axis = node.get_attr_opt("axis")?.unwrap_or(1);
     Ok((expand(DequantizeLinear { axis }), vec![]))
 }
@@ -468,16 +460,6 @@ impl Expansion for DequantizeLinear {
 
 /// `MatMulInteger` of uint8 activations with their zero point by int8
 /// weights (no zero point), int32 out.
-fn mat_mul_integer(_: &ParsingContext, node: &NodeProto) -> Built {
-    if node.input.len() != 3 || node.input.iter().any(String::is_empty) {
-        return Err(unsupported(
-            node,
-            "a product without exactly A, B and A's zero point",
-        ));
-    }
-    Ok((expand(MatMulInteger), vec![]))
-}
-
 #[derive(Debug, Clone)]
 struct MatMulInteger;
 
