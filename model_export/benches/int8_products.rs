@@ -1,7 +1,8 @@
 //! What one int8 product costs in tract against f32, at the actor's own
-//! shapes: the question behind the int8 file's layout (`export`: which
-//! products compute in int8, which only store int8 weights) and behind the
-//! speed target of an int8 actor faster than f32.
+//! shapes, and where inside tract's plan that cost goes: the question
+//! behind the int8 file's layout (`export`: which products compute in int8,
+//! which only store int8 weights) and behind the speed target of an int8
+//! actor faster than f32.
 //!
 //! Each formulation is a one-product ONNX graph written with the exporter's
 //! own graph writer and weight quantiser (`export::onnx::Graph`,
@@ -12,15 +13,23 @@
 //! - `f32 on int8 weights`: `MatMul` on `DequantizeLinear` of per-column
 //!   int8 weights (what the file does before the scores; tract folds the
 //!   dequantisation at load);
-//! - `u8 · i8, zero point`: `QuantizeLinear` to uint8 with a calibrated
+//! - `u8 · i8, as exported`: `QuantizeLinear` to uint8 with a calibrated
 //!   scale and zero point, `MatMulInteger` with it, `Cast`, per-column
-//!   rescale (what the file does after the scores);
-//! - `i8 · i8, symmetric`: the same with int8 activations, zero point 0,
+//!   rescale as a `[1, n]` row (what the file does after the scores);
+//! - `u8 · i8, [n] rescale`: the same with the rescale as a vector (what
+//!   the file did until 2026-12-24);
+//! - `u8 · i8, cast quantise`: the activation to uint8 as `x / s + z + ½`
+//!   cast to uint8 (a vectorised `Mul`+`Add` and a saturating `Cast`
+//!   instead of `QuantizeLinear`), `[1, n]` rescale;
+//! - `u8 · i8, per-tensor w`: as the cast quantise, with one weight scale
+//!   for the whole matrix, so the rescale is one number;
+//! - `i8 · i8, symmetric`: int8 activations, zero point 0 (`QuantizeLinear`),
 //!   `MatMulInteger` without zero points;
 //! - `QLinearMatMul`: uint8 in and out, then `DequantizeLinear`.
 //!
 //! For each: the median and p99 of single runs, the relative error against
-//! the f32 product, and the matrix kernel tract chose.
+//! the f32 product, the matrix kernel tract chose, and the median of each
+//! node of tract's plan over separate profiled runs.
 //!
 //! ```sh
 //! cargo bench -p model_export --bench int8_products
@@ -49,21 +58,28 @@ const SHAPES: [(&str, usize, usize, usize); 3] = [
 ];
 const WARM_UP: usize = 1_000;
 const TIMED: usize = 20_000;
+const PROFILED: usize = 5_000;
 
 #[derive(Clone, Copy)]
 enum Form {
     F32,
     F32OnInt8Weights,
-    U8ZeroPoint,
+    U8Exported,
+    U8VectorRescale,
+    U8CastQuantise,
+    U8PerTensorWeights,
     I8Symmetric,
     QLinear,
 }
 
 impl Form {
-    const ALL: [Form; 5] = [
+    const ALL: [Form; 8] = [
         Form::F32,
         Form::F32OnInt8Weights,
-        Form::U8ZeroPoint,
+        Form::U8Exported,
+        Form::U8VectorRescale,
+        Form::U8CastQuantise,
+        Form::U8PerTensorWeights,
         Form::I8Symmetric,
         Form::QLinear,
     ];
@@ -72,7 +88,10 @@ impl Form {
         match self {
             Form::F32 => "f32",
             Form::F32OnInt8Weights => "f32 on int8 weights",
-            Form::U8ZeroPoint => "u8 · i8, zero point",
+            Form::U8Exported => "u8 · i8, as exported",
+            Form::U8VectorRescale => "u8 · i8, [n] rescale",
+            Form::U8CastQuantise => "u8 · i8, cast quantise",
+            Form::U8PerTensorWeights => "u8 · i8, per-tensor w",
             Form::I8Symmetric => "i8 · i8, symmetric",
             Form::QLinear => "QLinearMatMul",
         }
@@ -124,6 +143,17 @@ impl Operands {
     }
 }
 
+/// Symmetric int8 of a whole matrix with one scale (±127).
+fn per_tensor(weight: &[f32]) -> (Vec<i8>, f32) {
+    let m = weight.iter().fold(0.0f32, |a, b| a.max(b.abs()));
+    let scale = if m > 0.0 { m / 127.0 } else { 1.0 };
+    let values = weight
+        .iter()
+        .map(|w| (w / scale).round().clamp(-127.0, 127.0) as i8)
+        .collect();
+    (values, scale)
+}
+
 /// The one-product graph of `form` on `op`'s weights.
 fn graph(form: Form, op: &Operands) -> tract_onnx::pb::ModelProto {
     let (m, k, n) = (op.m, op.k, op.n);
@@ -142,9 +172,34 @@ fn graph(form: Form, op: &Operands) -> tract_onnx::pb::ModelProto {
             let w = g.op("DequantizeLinear", &[&wq, &s], &[Attr::Int("axis", 1)]);
             g.op("MatMul", &[&x, &w], &[])
         }
-        Form::U8ZeroPoint | Form::I8Symmetric => {
+        Form::U8CastQuantise | Form::U8PerTensorWeights => {
+            let (scale, zero) = op.range.uint8_params();
+            let inv = g.f32s("x_inv_scale", &[], &[1.0 / scale]);
+            let offset = g.f32s("x_zero_half", &[], &[f32::from(zero) + 0.5]);
+            let scaled = g.op("Mul", &[&x, &inv], &[]);
+            let shifted = g.op("Add", &[&scaled, &offset], &[]);
+            let uint8 = Attr::Int("to", DataType::Uint8 as i64);
+            let xq = g.op("Cast", &[&shifted], &[uint8]);
+            let zp = g.u8s("x_zero", &[], &[zero]);
+            let (values, rescale, dims) = match form {
+                Form::U8CastQuantise => {
+                    let r = q.scales.iter().map(|s| s * scale).collect();
+                    (q.values.clone(), r, vec![1, n])
+                }
+                _ => {
+                    let (values, w_scale) = per_tensor(&op.w);
+                    (values, vec![w_scale * scale], vec![])
+                }
+            };
+            let wq = g.i8s("weight_q", &[k, n], &values);
+            let acc = g.op("MatMulInteger", &[&xq, &wq, &zp], &[]);
+            let acc = g.op("Cast", &[&acc], &[float]);
+            let rescale = g.f32s("rescale", &dims, &rescale);
+            g.op("Mul", &[&acc, &rescale], &[])
+        }
+        Form::U8Exported | Form::U8VectorRescale | Form::I8Symmetric => {
             let (scale, xq, zero) = match form {
-                Form::U8ZeroPoint => {
+                Form::U8Exported | Form::U8VectorRescale => {
                     let (scale, zero) = op.range.uint8_params();
                     let s = g.f32s("x_scale", &[], &[scale]);
                     let zp = g.u8s("x_zero", &[], &[zero]);
@@ -164,7 +219,11 @@ fn graph(form: Form, op: &Operands) -> tract_onnx::pb::ModelProto {
             };
             let acc = g.op("Cast", &[&acc], &[float]);
             let rescale: Vec<f32> = q.scales.iter().map(|s| s * scale).collect();
-            let rescale = g.f32s("rescale", &[n], &rescale);
+            let dims = match form {
+                Form::U8Exported => vec![1, n],
+                _ => vec![n],
+            };
+            let rescale = g.f32s("rescale", &dims, &rescale);
             g.op("Mul", &[&acc, &rescale], &[])
         }
         Form::QLinear => {
@@ -202,6 +261,8 @@ struct Measured {
     error: f64,
     /// tract's matrix kernels in the plan.
     kernels: Vec<String>,
+    /// Each plan node (operator, name) with its median over profiled runs.
+    nodes: Vec<(String, String, Duration)>,
 }
 
 fn measure(form: Form, op: &Operands) -> TractResult<Measured> {
@@ -247,11 +308,39 @@ fn measure(form: Form, op: &Operands) -> TractResult<Measured> {
         })
         .collect::<TractResult<_>>()?;
     times.sort();
+    // Each node timed around tract's own `eval`, in runs of their own (the
+    // clock around every node slows the run it is in).
+    let mut per_node: Vec<Vec<Duration>> = vec![Vec::new(); plan.model().nodes().len()];
+    for _ in 0..PROFILED {
+        state.set_input(0, x.clone().into_tvalue())?;
+        state.exec_plan_with_eval(|ctx, st, node, inputs| {
+            let t = Instant::now();
+            let out = tract_onnx::tract_core::plan::eval(ctx, st, node, inputs);
+            per_node[node.id].push(t.elapsed());
+            out
+        })?;
+    }
+    let nodes = plan
+        .model()
+        .nodes()
+        .iter()
+        .zip(per_node)
+        .filter(|(_, t)| !t.is_empty())
+        .map(|(node, mut t)| {
+            t.sort();
+            (
+                node.op().name().to_string(),
+                node.name.clone(),
+                t[t.len() / 2],
+            )
+        })
+        .collect();
     Ok(Measured {
         median: times[TIMED / 2],
         p99: times[TIMED * 99 / 100],
         error,
         kernels,
+        nodes,
     })
 }
 
@@ -271,7 +360,7 @@ fn main() -> TractResult<()> {
     // Seeded: the same operands on every run and machine.
     let mut rng = ChaCha8Rng::seed_from_u64(19);
     println!(
-        "int8 products in tract, {} ({}); median and p99 of {TIMED} single runs after {WARM_UP}",
+        "int8 products in tract, {} ({}); median and p99 of {TIMED} single runs after {WARM_UP}; each plan node's median over {PROFILED} profiled runs",
         cpu(),
         std::env::consts::ARCH,
     );
@@ -294,6 +383,9 @@ fn main() -> TractResult<()> {
                 r.error,
                 r.kernels.join(", "),
             );
+            for (op, name, t) in &r.nodes {
+                println!("      {:>7.2} µs  {op} ({name})", t.as_secs_f64() * 1e6);
+            }
         }
     }
     Ok(())

@@ -262,5 +262,6 @@ fn the_int8_file_computes_in_int8_and_is_smaller() {
         "f32 {a} bytes, int8 {b} bytes ({:.1} %)",
         100.0 * b as f64 / a as f64
     );
-    assert!(b * 2 < a, "{b} vs {a}");
+    // Every weight matrix but the first layer's is int8 (36 % today).
+    assert!(b * 100 < a * 37, "{b} vs {a}");
 }

@@ -14,24 +14,24 @@
 //! `LayerNormalization` blocks; the head; masked slots set to
 //! [`MASKED_LOGIT`]; `Softmax`.
 //!
-//! **int8** ([`quantise`]). Products with both operands at least 16 × 8
-//! ([`quantisable`]: the hidden message-passing layers, JK, the scorer's
-//! hidden layers, the selector's inner blocks, the head) get int8 weights,
-//! quantised per output column, symmetric (zero point 0, ±127). Of those,
-//! the ones after the scores — the selector's inner blocks and the head —
-//! also *compute* in int8: `QuantizeLinear` (uint8, per-tensor scale and zero
-//! point from the activation's range on recorded observations) →
-//! `MatMulInteger` (int32 accumulation) → rescale. The ones before the
-//! scores compute in f32 from their int8 weights (`DequantizeLinear`, which
-//! tract folds at load): the selector's LayerNorm over the 15 scores
-//! magnifies any rounding in the scores, and with uint8 activations there
-//! the int8 actor picked the f32 actor's action on only 97.3 % (Cumberland)
-//! and 96.0 % (training lattice) of 1,000 recorded observations each, under
-//! the 99 % this file must reach (per-observation dynamic scales:
-//! 98.8 % / 97.7 %; clipping the ranges at the 99.99th percentile: 97.3 % /
-//! 95.9 %). The small products on raw features (5 node and 2 edge
-//! features, the 15 scores) and the one-column scorer output stay f32 in
-//! the file: a few hundred weights, the most sensitive to rounding.
+//! **int8** ([`quantise`]). Every weight matrix but the first layer's is
+//! stored as int8, quantised per output column, symmetric (zero point 0,
+//! ±127). Of the products with both operands at least 16 × 8
+//! ([`quantisable`]), the ones after the scores — the selector's inner
+//! blocks and the head — also *compute* in int8: `QuantizeLinear` (uint8,
+//! per-tensor scale and zero point from the activation's range on recorded
+//! observations) → `MatMulInteger` (int32 accumulation) → rescale. The others compute in f32 from their int8 weights
+//! (`DequantizeLinear`, which tract folds at load): the selector's
+//! LayerNorm over the 15 scores magnifies any rounding in the scores, and
+//! with uint8 activations there the int8 actor picked the f32 actor's
+//! action on only 97.3 % (Cumberland) and 96.0 % (training lattice) of
+//! 1,000 recorded observations each, under the 99 % this file must reach
+//! (per-observation dynamic scales: 98.8 % / 97.7 %; clipping the ranges at
+//! the 99.99th percentile: 97.3 % / 95.9 %). The first layer's weights (on
+//! the raw node features) and every layer's two edge-feature rows stay f32
+//! in the file: a few hundred weights, the most sensitive to rounding (with
+//! the first layer in int8 too, the int8 actor agreed with burn on 98.9 %
+//! of the calibration lattice's observations).
 //!
 //! Exporting returns the file's bytes and must not write them (the `export`
 //! command does); the file's tensor names and metadata keys come from
@@ -92,7 +92,10 @@ pub enum Mode<'a> {
     Int8(&'a Calibration),
 }
 
-/// Whether a `k × n` product runs in int8 (see the module documentation).
+/// Whether a `k × n` product is large enough to compute in int8 (the
+/// selector's) or, in a message-passing layer, to store its weights in int8:
+/// `k` under 16 is the first layer's, on the raw node features (see the
+/// module documentation).
 pub fn quantisable(k: usize, n: usize) -> bool {
     k >= 16 && n >= 8
 }
@@ -317,8 +320,9 @@ impl Writer<'_> {
         })
     }
 
-    /// `x · W (+ b)`: in int8 when writing int8, the product is large
-    /// enough and it belongs to the selector's stage.
+    /// `x · W (+ b)`: computed in int8 when writing int8, the product is
+    /// large enough and it belongs to the selector's stage; otherwise in f32
+    /// on the weight as stored ([`stored_weight`](Writer::stored_weight)).
     fn linear(&mut self, x: &str, lin: &Linear, stage: Stage) -> Result<String, ExportError> {
         let [k, n] = lin.weight.val().dims();
         let weight = host(&lin.weight)?;
@@ -339,11 +343,7 @@ impl Writer<'_> {
                 if int8 && matches!(self.mode, Mode::Probe) {
                     self.probes.push((x.to_string(), k));
                 }
-                let w = if quantisable(k, n) {
-                    self.stored_weight(&weight, k, n)
-                } else {
-                    self.g.f32s("w", &[k, n], &weight)
-                };
+                let w = self.stored_weight(&weight, k, n);
                 self.g.op("MatMul", &[x, &w], &[])
             }
         };
@@ -391,7 +391,11 @@ impl Writer<'_> {
             .g
             .op("Cast", &[&acc], &[Attr::Int("to", DataType::Float as i64)]);
         let rescale: Vec<f32> = q.scales.iter().map(|s| s * scale).collect();
-        let rescale = self.g.f32s("rescale", &[n], &rescale);
+        // `[1, n]`, the rank of the product (`[rows, n]`): tract multiplies
+        // row by row with its vector kernel only where the ranks match; as
+        // a `[n]` vector the rescale took 3 times as long on one row and 10
+        // times on 15 (`int8_products` bench).
+        let rescale = self.g.f32s("rescale", &[1, n], &rescale);
         Ok(self.g.op("Mul", &[&acc_f, &rescale], &[]))
     }
 }
@@ -486,4 +490,79 @@ pub fn sha256_hex(bytes: &[u8]) -> String {
         .iter()
         .map(|b| format!("{b:02x}"))
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use tract_onnx::pb::tensor_proto::DataType;
+    use tract_onnx::prelude::*;
+
+    use super::onnx::{Dim, Graph as OnnxGraph};
+    use super::{ActivationRange, Calibration, Mode, Writer};
+
+    /// An int8 product's activations outside the calibrated range saturate
+    /// at 0 and 255 and never wrap: one product written by the exporter,
+    /// `[1, k] · [k, k]` with a unit weight per input, run by tract, against
+    /// the saturating quantisation done by hand. (tract's `QuantizeLinear`
+    /// rounds to an `i32` before it clamps, so an activation over 2³¹
+    /// quantisation steps would overflow; the observation's features are
+    /// within [−1, 1] and the weights finite, so activations stay many orders
+    /// of magnitude below that.)
+    #[test]
+    fn activations_outside_the_calibrated_range_saturate() {
+        let x = [-1e4, -3.0, -0.6, -0.2, 0.0, 0.37, 1.0, 2.9, 7.5, 1e4];
+        let k = x.len();
+        let range = ActivationRange { lo: -0.5, hi: 2.0 };
+        let calibration = Calibration {
+            ranges: vec![range],
+            description: "test".into(),
+        };
+        let mut w = Writer {
+            g: OnnxGraph::default(),
+            mode: Mode::Int8(&calibration),
+            probes: Vec::new(),
+            quantised: Vec::new(),
+        };
+        let input =
+            w.g.input("x", DataType::Float, &[Dim::Fixed(1), Dim::Fixed(k)]);
+        // Column j of the weight picks input j: y_j is x_j quantised and
+        // back (the weight's scale is 1/127, exact after the rescale).
+        let mut weight = vec![0.0f32; k * k];
+        for j in 0..k {
+            weight[j * k + j] = 1.0;
+        }
+        let y = w.int8_product(&input, &range, &weight, k, k).unwrap();
+        w.g.output(&y, "y", DataType::Float, &[Dim::Fixed(1), Dim::Fixed(k)]);
+        let plan = tract_onnx::onnx()
+            .model_for_proto_model(&w.g.into_model("saturation", &[]))
+            .unwrap()
+            .into_optimized()
+            .unwrap()
+            .into_runnable()
+            .unwrap();
+        let input = tract_ndarray::Array2::from_shape_vec((1, k), x.to_vec())
+            .unwrap()
+            .into_tensor();
+        let out = plan.run(tvec![input.into_tvalue()]).unwrap();
+        let got = out[0].try_as_plain_ram().unwrap();
+        let got = got.as_slice::<f32>().unwrap();
+        let (scale, zero) = range.uint8_params();
+        for (j, (&xj, &yj)) in x.iter().zip(got).enumerate() {
+            let q = ((xj / scale).round() + f32::from(zero)).clamp(0.0, 255.0);
+            let want = (q - f32::from(zero)) * scale;
+            assert!(
+                (yj - want).abs() <= 1e-5 * want.abs().max(1.0),
+                "input {j} ({xj}): got {yj}, saturating quantisation gives {want}"
+            );
+        }
+        // The two ends of the range are reached, so the test saw saturation.
+        assert!(
+            got.iter()
+                .any(|&v| (v - (0.0 - f32::from(zero)) * scale).abs() < 1e-6)
+        );
+        assert!(
+            got.iter()
+                .any(|&v| (v - (255.0 - f32::from(zero)) * scale).abs() < 1e-5)
+        );
+    }
 }
