@@ -20,6 +20,7 @@ use model_export::plot;
 use model_export::rollout;
 use model_export::rollout::LearnerPolicy;
 use model_export::train::{Start, train};
+use model_export::validation::{ValidationSet, geometric_mean};
 
 #[derive(Parser)]
 #[command(
@@ -87,6 +88,21 @@ enum Command {
         #[arg(long, value_name = "DIR")]
         run: PathBuf,
     },
+    /// Score a checkpoint on a training config's validation episodes, one
+    /// row per episode: the best classic strategy there, its time-averaged
+    /// idleness, the policy's ratio to it; then the score `train` selects
+    /// by (the geometric mean) overall and per delivery rate.
+    Validate {
+        #[command(flatten)]
+        checkpoint: CheckpointArg,
+        /// The training config whose [validation] section sets the episodes.
+        #[arg(
+            long,
+            value_name = "FILE",
+            default_value = "model_export/configs/lean.toml"
+        )]
+        config: PathBuf,
+    },
     /// Run a checkpoint's actor greedily on a scenario (the flags and
     /// defaults of `hil-sim run`).
     Eval {
@@ -124,6 +140,7 @@ fn main() -> ExitCode {
         } => run_record(&checkpoint.path, &out, set, decisions, seed),
         Command::Curve { run } => model_export::train::read_progress(&run.join("progress.csv"))
             .and_then(|rows| plot::learning_curve(&rows, &run.join("learning_curve.png"))),
+        Command::Validate { checkpoint, config } => run_validate(&checkpoint.path, &config),
         Command::Eval {
             checkpoint,
             sample,
@@ -195,6 +212,53 @@ fn run_train(config: &Path, out: &Path, resume: bool) -> Result<(), String> {
             "best validation {:.3} after update {} (best.safetensors)",
             b.validation,
             b.update + 1
+        );
+    }
+    Ok(())
+}
+
+fn run_validate(checkpoint: &Path, config: &Path) -> Result<(), String> {
+    let cfg = TrainConfig::load(&config.to_string_lossy()).map_err(|e| e.to_string())?;
+    let learner = Learner::load(checkpoint).map_err(|e| e.to_string())?;
+    let set = ValidationSet::new(&cfg).map_err(|e| e.to_string())?;
+    let ratios = set.ratios(&learner.snapshot()).map_err(|e| e.to_string())?;
+    println!(
+        "| graph | nodes | robots | delivered | best classic | its time-averaged (s) | ratio |"
+    );
+    println!("|---|---|---|---|---|---|---|");
+    for (e, r) in set.episodes.iter().zip(&ratios) {
+        println!(
+            "| {} | {} | {} | {:.0}% | {} | {:.1} | {r:.3} |",
+            e.map.name(),
+            e.map.node_count(),
+            e.env.agents,
+            e.env.comms * 100.0,
+            e.reference.name(),
+            e.reference_s,
+        );
+    }
+    println!();
+    println!(
+        "score (geometric mean of the ratios): {:.4}",
+        geometric_mean(&ratios)
+    );
+    let mut rates: Vec<f64> = set.episodes.iter().map(|e| e.env.comms).collect();
+    rates.sort_by(f64::total_cmp);
+    rates.dedup();
+    for rate in rates {
+        let part: Vec<f64> = set
+            .episodes
+            .iter()
+            .zip(&ratios)
+            .filter(|(e, _)| e.env.comms == rate)
+            .map(|(_, r)| *r)
+            .collect();
+        println!(
+            "  {:.0}% delivered: {:.4} over {} episodes, {} at or below 1.02",
+            rate * 100.0,
+            geometric_mean(&part),
+            part.len(),
+            part.iter().filter(|&&r| r <= 1.02).count(),
         );
     }
     Ok(())

@@ -190,10 +190,30 @@ impl ValidationSet {
     /// The geometric mean of [`ratios`](ValidationSet::ratios) (see the
     /// module documentation); NaN for an empty set.
     pub fn score(&self, snapshot: &Snapshot) -> Result<f64, TrainError> {
-        let r = self.ratios(snapshot)?;
-        if r.is_empty() {
-            return Ok(f64::NAN);
-        }
-        Ok((r.iter().map(|x| x.ln()).sum::<f64>() / r.len() as f64).exp())
+        Ok(geometric_mean(&self.ratios(snapshot)?))
+    }
+}
+
+/// The geometric mean of `ratios` (the score of a set of episodes); NaN for
+/// none.
+pub fn geometric_mean(ratios: &[f64]) -> f64 {
+    if ratios.is_empty() {
+        return f64::NAN;
+    }
+    (ratios.iter().map(|x| x.ln()).sum::<f64>() / ratios.len() as f64).exp()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::geometric_mean;
+
+    /// Twice as good on one episode and half as good on another scores
+    /// level: the score weighs a ratio and its inverse alike (an arithmetic
+    /// mean would give 1.25).
+    #[test]
+    fn the_score_is_the_geometric_mean() {
+        assert!((geometric_mean(&[0.5, 2.0]) - 1.0).abs() < 1e-12);
+        assert!((geometric_mean(&[0.9; 5]) - 0.9).abs() < 1e-12);
+        assert!(geometric_mean(&[]).is_nan());
     }
 }

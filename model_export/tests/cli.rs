@@ -94,6 +94,65 @@ fn bad_input_gives_one_clear_line() {
     }
 }
 
+/// `validate` scores the shipped checkpoint on a config's validation
+/// episodes, one row each, and the score is the geometric mean of the rows'
+/// ratios. (A small set: one graph, two fleet sizes, two delivery rates,
+/// 300 s.)
+#[test]
+fn validate_prints_one_ratio_per_episode_and_their_geometric_mean() {
+    let dir = std::env::temp_dir().join(format!("magec-validate-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let config = dir.join("small.toml");
+    let lean =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/lean.toml")).unwrap();
+    let start = lean.find("[validation]").unwrap();
+    let small = format!(
+        "{}[validation]\ngraphs = 1\nagents = [2, 4]\ncomms = [0.1, 1.0]\nobs_radius_m = 40.0\nduration_s = 300.0\n",
+        &lean[..start]
+    );
+    std::fs::write(&config, small).unwrap();
+    let (code, stdout, stderr) = model_export(&["validate", "--config", config.to_str().unwrap()]);
+    assert_eq!(code, 0, "{stderr}");
+    let ratios: Vec<f64> = stdout
+        .lines()
+        .filter(|l| l.starts_with("| ") && !l.starts_with("| graph"))
+        .map(|l| {
+            l.trim_end_matches(" |")
+                .rsplit("| ")
+                .next()
+                .unwrap()
+                .parse()
+                .unwrap()
+        })
+        .collect();
+    assert_eq!(ratios.len(), 4, "{stdout}");
+    assert!(ratios.iter().all(|r| r.is_finite() && *r > 0.0), "{stdout}");
+    let geometric = |rs: &[f64]| (rs.iter().map(|r| r.ln()).sum::<f64>() / rs.len() as f64).exp();
+    // The rows print three decimals: each true ratio is within 5e-4 of its
+    // row, so the geometric mean is within these bounds.
+    let lo = geometric(&ratios.iter().map(|r| r - 5e-4).collect::<Vec<_>>());
+    let hi = geometric(&ratios.iter().map(|r| r + 5e-4).collect::<Vec<_>>());
+    let score: f64 = stdout
+        .lines()
+        .find_map(|l| l.strip_prefix("score (geometric mean of the ratios): "))
+        .expect("a score line")
+        .parse()
+        .unwrap();
+    // The score prints four decimals.
+    assert!(
+        (lo - 5e-5..=hi + 5e-5).contains(&score),
+        "{score} outside {lo}..{hi}: {stdout}"
+    );
+    assert!(
+        stdout.contains("10% delivered") && stdout.contains("100% delivered"),
+        "{stdout}"
+    );
+    let (code, _, stderr) = model_export(&["validate", "--config", "/nonexistent.toml"]);
+    assert_ne!(code, 0);
+    assert!(stderr.contains("cannot read"), "{stderr}");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
 #[test]
 fn record_then_export_int8_from_the_recording() {
     let dir = std::env::temp_dir().join(format!("magec-export-{}", std::process::id()));
