@@ -12,7 +12,8 @@
 //! on its own, since a tail is what a control loop feels), the multiply-adds
 //! of one decision (tract's count) and the rate they run at against tract's
 //! rate on one large product here, and where tract's time goes
-//! (`Policy::profile`, by operator and by node).
+//! (`Policy::profile`, by operator and by node), and int8 against f32 in
+//! pairs of decisions on the same state, back to back (`print_paired`).
 //!
 //! `cargo bench -p firmware_agent --bench decision` (add `-- --quick` for a
 //! short criterion run).
@@ -252,12 +253,59 @@ fn report(map_name: &str, peak: f64) -> Setup {
         );
         policies.push((name, policy));
     }
+    print_paired(&map, &states, &mut obs, &mut policies);
     Setup {
         map,
         states,
         obs,
         policies,
     }
+}
+
+/// int8 against f32 decision by decision: each pair makes the same
+/// decision with both actors back to back, in alternating order, so a
+/// machine that speeds up or slows down between runs (this one does, by a
+/// third) moves both alike. The ratio of each pair is what a speed target
+/// on int8 / f32 reads; the separate medians above are of runs that may be
+/// seconds apart.
+fn print_paired(
+    map: &Map,
+    states: &[State],
+    obs: &mut Observation,
+    policies: &mut [(&'static str, Policy)],
+) {
+    let [(_, f32_policy), (_, int8_policy)] = policies else {
+        panic!("the f32 and the int8 policy");
+    };
+    let mut time = |policy: &mut Policy, s: &State| {
+        let start = Instant::now();
+        black_box(decide(map, s, obs, policy));
+        start.elapsed()
+    };
+    let (mut ratios, mut f32_times, mut int8_times) = (Vec::new(), Vec::new(), Vec::new());
+    for (k, s) in states.iter().cycle().take(TIMED).enumerate() {
+        let (f, q) = if k % 2 == 0 {
+            let f = time(f32_policy, s);
+            (f, time(int8_policy, s))
+        } else {
+            let q = time(int8_policy, s);
+            (time(f32_policy, s), q)
+        };
+        ratios.push(q.as_secs_f64() / f.as_secs_f64());
+        f32_times.push(f);
+        int8_times.push(q);
+    }
+    ratios.sort_by(f64::total_cmp);
+    let at = |q: f64| ratios[((q * TIMED as f64) as usize).min(TIMED - 1)];
+    println!(
+        "  int8/f32, paired: median ratio {:.3} (quartiles {:.3}-{:.3}) over {TIMED} pairs; \
+         medians in the pairs: int8 {:.1} µs, f32 {:.1} µs",
+        at(0.5),
+        at(0.25),
+        at(0.75),
+        micros(median(int8_times)),
+        micros(median(f32_times)),
+    );
 }
 
 /// Runs of each state, timed node by node, behind the profile.
