@@ -20,7 +20,8 @@
 //! ([`quantisable`]), the ones after the scores — the selector's inner
 //! blocks and the head — also *compute* in int8: `QuantizeLinear` (uint8,
 //! per-tensor scale and zero point from the activation's range on recorded
-//! observations) → `MatMulInteger` (int32 accumulation) → rescale. The others compute in f32 from their int8 weights
+//! observations) → `MatMulInteger` (int32 accumulation) → rescale. The
+//! others compute in f32 from their int8 weights
 //! (`DequantizeLinear`, which tract folds at load): the selector's
 //! LayerNorm over the 15 scores magnifies any rounding in the scores, and
 //! with uint8 activations there the int8 actor picked the f32 actor's
