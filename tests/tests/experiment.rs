@@ -133,6 +133,18 @@ fn the_quick_paper_suite_reports_what_its_runs_say() {
 
     // The time-averaged table of the comparison, recomputed from runs.csv.
     let md = std::fs::read_to_string(dir.join("report.md")).unwrap();
+    // The report names MAGEC's actor by the digest of the shipped file in
+    // this checkout (the bytes the binary embeds).
+    let shipped = std::fs::read(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../models/magec-lean-int8.onnx"
+    ))
+    .unwrap();
+    let actor = format!(
+        "- MAGEC's actor: `magec-lean-int8` (sha256:{})",
+        model_export::export::sha256_hex(&shipped)
+    );
+    assert!(md.lines().any(|l| l == actor), "no line {actor:?}");
     let rows = table(&md, "## comparison", "### Time-averaged idleness (s)");
     assert_eq!(rows.len(), 6);
     for row in &rows {

@@ -15,7 +15,7 @@ use serde_json::{Value, json};
 
 use super::aggregate::{Cell, Results, Stats};
 use super::plots::Drawn;
-use super::store::{RunRecord, TAIL_FRACTION};
+use super::store::{RunRecord, TAIL_FRACTION, actor_digest};
 use super::suite::{Group, ReferenceMetric, Setting, Suite};
 use super::{Options, Outcome};
 use crate::bounds::BoundsCache;
@@ -57,6 +57,23 @@ fn information_models(results: &Results) -> String {
     pairs
         .iter()
         .map(|(strategy, info)| format!("{strategy}: {info}"))
+        .collect::<Vec<_>>()
+        .join("; ")
+}
+
+/// MAGEC's actor file(s) in the runs, each with the digest its runs are
+/// keyed by, joined by `; ` (empty without MAGEC runs). A report written by
+/// a binary that still embeds an older shipped file shows another digest
+/// than the file's.
+fn actors(results: &Results) -> String {
+    let names: std::collections::BTreeSet<&str> = results
+        .records()
+        .filter(|r| !r.model.is_empty())
+        .map(|r| r.model.as_str())
+        .collect();
+    names
+        .iter()
+        .map(|name| format!("`{name}` ({})", actor_digest(name)))
         .collect::<Vec<_>>()
         .join("; ")
 }
@@ -103,6 +120,10 @@ pub fn markdown(
         "- World: the exact event-driven simulation (`hil-sim run`); every row of `runs.csv` is one run; \
          every plot is in `plots/` as PNG and as SVG"
     );
+    let actors = actors(results);
+    if !actors.is_empty() {
+        let _ = writeln!(md, "- MAGEC's actor: {actors}");
+    }
     let _ = writeln!(
         md,
         "- Information model (what a robot learns besides its own visits; `runs.csv` column `info`): {}\n",

@@ -135,9 +135,16 @@ fn model_hash(s: &Scenario) -> String {
     if s.strategy != firmware_agent::strategy::StrategyKind::Magec {
         return String::new();
     }
-    match firmware_agent::policy::model_bytes(&s.model) {
+    actor_digest(&s.model)
+}
+
+/// `sha256:…` of the actor file a MAGEC run named `model` reads (a shipped
+/// name: the bytes built into this binary), or the name itself when the
+/// file cannot be read.
+pub(crate) fn actor_digest(model: &str) -> String {
+    match firmware_agent::policy::model_bytes(model) {
         Ok(bytes) => format!("sha256:{}", hex::encode(Sha256::digest(&bytes))),
-        Err(_) => s.model.clone(),
+        Err(_) => model.to_string(),
     }
 }
 
