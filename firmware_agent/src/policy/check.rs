@@ -511,7 +511,7 @@ mod tests {
 
     /// Replaces the int64 constant named by input `k` of the first `op`.
     fn set_constant(m: &mut pb::ModelProto, op: &str, k: usize, values: &[i64]) {
-        let name = nodes(m).iter().find(|n| n.op_type == op).unwrap().input[k].clone();
+        let name = first(m, op).input[k].clone();
         let t = initializer_mut(m, &name);
         t.dims = if t.dims.is_empty() {
             vec![]

@@ -101,6 +101,16 @@ fn cast_op(_: &ParsingContext, node: &NodeProto) -> Built {
     Ok((Box::new(hir::cast::cast(to)), vec![]))
 }
 
+/// The constant behind a node's input (`ReduceSum`'s axes, a quantisation
+/// node's scale and zero point), or an error naming which is not one.
+fn constant(model: &TypedModel, input: OutletId, what: &str) -> TractResult<Arc<Tensor>> {
+    model
+        .outlet_fact(input)?
+        .konst
+        .clone()
+        .with_context(|| format!("{what} is not a constant"))
+}
+
 // ---------------------------------------------------------------- ReduceSum
 
 /// `ReduceSum` of opset 13: the axes are a constant second input.
@@ -127,6 +137,16 @@ impl ReduceSum {
     }
 }
 
+/// `axes`, or every axis of a tensor of `rank` if there are none (an empty
+/// `ReduceSum` axes input sums over all, as ONNX has it).
+fn all_if_none(axes: Vec<i64>, rank: usize) -> Vec<i64> {
+    if axes.is_empty() {
+        (0..rank as i64).collect()
+    } else {
+        axes
+    }
+}
+
 impl Expansion for ReduceSum {
     fn name(&self) -> StaticName {
         "Reduce13".into()
@@ -147,11 +167,7 @@ impl Expansion for ReduceSum {
                 .try_as_plain_ram()?
                 .as_slice::<i64>()?
                 .to_vec();
-            let axes = if axes.is_empty() {
-                (0..rank).collect()
-            } else {
-                axes
-            };
+            let axes = all_if_none(axes, rank as usize);
             if self.keep_dims {
                 s.equals(&inputs[0].rank, &outputs[0].rank)?;
             } else {
@@ -170,19 +186,11 @@ impl Expansion for ReduceSum {
         model: &mut TypedModel,
         inputs: &[OutletId],
     ) -> TractResult<TVec<OutletId>> {
-        let axes = model
-            .outlet_fact(inputs[1])?
-            .konst
-            .as_ref()
-            .context("ReduceSum: the axes are not a constant")?
+        let axes = constant(model, inputs[1], "ReduceSum: the axes input")?
             .try_as_plain_ram()?
             .as_slice::<i64>()?
             .to_vec();
-        let axes = if axes.is_empty() {
-            (0..model.outlet_fact(inputs[0])?.rank() as i64).collect()
-        } else {
-            axes
-        };
+        let axes = all_if_none(axes, model.outlet_fact(inputs[0])?.rank());
         self.reduce(axes).wire(prefix, model, &inputs[..1])
     }
 }
@@ -319,16 +327,6 @@ impl Expansion for LayerNorm {
 }
 
 // ------------------------------------------------ Quantize/DequantizeLinear
-
-/// The constant `x_scale` / `x_zero_point` of a quantisation node, or an
-/// error naming which is not a constant.
-fn constant(model: &TypedModel, input: OutletId, what: &str) -> TractResult<Arc<Tensor>> {
-    model
-        .outlet_fact(input)?
-        .konst
-        .clone()
-        .with_context(|| format!("{what} is not a constant"))
-}
 
 /// Refuses blocked quantisation (`block_size`, opset 21), which neither
 /// quantisation builder reads.
